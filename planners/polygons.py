@@ -1,0 +1,146 @@
+"""Polygon workspaces: validation, robot-radius inflation and collision tests (shapely 2).
+
+Free space is closed: ``boundary − union(obstacle interiors)``. A path may touch obstacle
+boundaries and run along edges, never enter an interior (ALGORITHMS.md §0).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from functools import cached_property
+
+import numpy as np
+import shapely
+from shapely.geometry import LineString, Point, Polygon, box
+from shapely.validation import explain_validity
+
+from planners.problem import InvalidInput
+
+# Collision tests tolerate this much (relative to the workspace size) for floating error.
+TOLERANCE = 1e-9
+
+
+@dataclass(frozen=True, eq=False)
+class PolygonEnv:
+    """A workspace polygon (usually the ``bounds`` rectangle) and obstacle polygons."""
+
+    boundary: Polygon
+    obstacles: tuple[Polygon, ...]
+
+    @staticmethod
+    def from_spec(
+        obstacles: Sequence[Sequence[Sequence[float]]],
+        *,
+        bounds: Sequence[float] | None = None,
+        boundary: Sequence[Sequence[float]] | None = None,
+    ) -> PolygonEnv:
+        """Build and validate; invalid input names the offending polygon by index."""
+        if boundary is not None:
+            outer = _polygon(boundary, "map.boundary", "The boundary")
+        elif bounds is not None:
+            xmin, ymin, xmax, ymax = (float(v) for v in bounds)
+            if not (xmax > xmin and ymax > ymin):
+                raise InvalidInput(
+                    f"Bounds {list(bounds)} are empty; expected [xmin, ymin, xmax, ymax] with "
+                    "xmax > xmin and ymax > ymin.",
+                    field="map.bounds",
+                )
+            outer = box(xmin, ymin, xmax, ymax)
+        else:
+            raise InvalidInput("A polygon map needs bounds.", field="map.bounds")
+        holes = tuple(
+            _polygon(pts, f"map.obstacles.{i}", f"Obstacle {i}") for i, pts in enumerate(obstacles)
+        )
+        return PolygonEnv(outer, holes)
+
+    # -- derived geometry ---------------------------------------------------------------
+    @cached_property
+    def obstacle_union(self) -> shapely.Geometry:
+        return shapely.union_all(list(self.obstacles)) if self.obstacles else Polygon()
+
+    @cached_property
+    def free(self) -> shapely.Geometry:
+        return self.boundary.difference(self.obstacle_union)
+
+    @cached_property
+    def scale(self) -> float:
+        xmin, ymin, xmax, ymax = self.boundary.bounds
+        return max(xmax - xmin, ymax - ymin, 1.0)
+
+    @cached_property
+    def _free_tolerant(self) -> shapely.Geometry:
+        geom = self.free.buffer(TOLERANCE * self.scale, join_style="mitre")
+        shapely.prepare(geom)
+        return geom
+
+    @cached_property
+    def _interiors(self) -> shapely.Geometry:
+        """Obstacle interiors shrunk by the tolerance, prepared (intrusion test)."""
+        geom = self.obstacle_union.buffer(-TOLERANCE * self.scale, join_style="mitre")
+        shapely.prepare(geom)
+        return geom
+
+    @property
+    def extent(self) -> tuple[float, float, float, float]:
+        xmin, ymin, xmax, ymax = self.boundary.bounds
+        return float(xmin), float(ymin), float(xmax), float(ymax)
+
+    # -- queries ------------------------------------------------------------------------
+    def contains(self, point: tuple[float, float]) -> bool:
+        """Inside the workspace (closed)."""
+        return bool(self.boundary.buffer(TOLERANCE * self.scale).covers(Point(point)))
+
+    def occupied(self, point: tuple[float, float]) -> bool:
+        """Strictly inside an obstacle (boundaries are free)."""
+        return bool(self._interiors.contains(Point(point)))
+
+    def segment_free(self, a: tuple[float, float], b: tuple[float, float]) -> bool:
+        if a == b:
+            return bool(self._free_tolerant.covers(Point(a)))
+        return bool(self._free_tolerant.covers(LineString([a, b])))
+
+    def segments_free(self, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        """Vectorised ``segment_free`` over ``(N, 2)`` start and end arrays."""
+        lines = shapely.linestrings(np.stack([a, b], axis=1))
+        return np.asarray(shapely.covers(self._free_tolerant, lines), dtype=bool)
+
+    def path_free(self, path: np.ndarray) -> bool:
+        pts = np.asarray(path, dtype=float)
+        if len(pts) == 1:
+            return self.segment_free(tuple(pts[0]), tuple(pts[0]))
+        return bool(self._free_tolerant.covers(LineString(pts)))
+
+    # -- robot radius -------------------------------------------------------------------
+    def inflated(self, robot_radius: float, *, join_style: str = "round") -> PolygonEnv:
+        """Obstacles grown and the workspace shrunk by ``robot_radius``."""
+        if robot_radius <= 0:
+            return self
+        boundary = self.boundary.buffer(-robot_radius, join_style=join_style)
+        if boundary.is_empty or not isinstance(boundary, Polygon):
+            raise InvalidInput(
+                f"Robot radius {robot_radius} leaves no single connected workspace.",
+                field="robot_radius",
+            )
+        grown = tuple(p.buffer(robot_radius, join_style=join_style) for p in self.obstacles)
+        return PolygonEnv(boundary, grown)
+
+
+def _polygon(points: Sequence[Sequence[float]], field: str, name: str) -> Polygon:
+    pts = np.asarray(points, dtype=float)
+    if pts.ndim != 2 or pts.shape[1] != 2:
+        raise InvalidInput(f"{name} must be a list of [x, y] vertices.", field=field)
+    if not np.isfinite(pts).all():
+        raise InvalidInput(f"{name} has a non-finite coordinate.", field=field)
+    if len(pts) >= 2 and np.allclose(pts[0], pts[-1]):
+        pts = pts[:-1]
+    if len(pts) < 3:
+        raise InvalidInput(
+            f"{name} has {len(pts)} distinct vertices; needs at least 3.", field=field
+        )
+    poly = Polygon(pts)
+    if not poly.is_valid:
+        raise InvalidInput(f"{name} is not a valid polygon: {explain_validity(poly)}.", field=field)
+    if poly.area <= 0:
+        raise InvalidInput(f"{name} has zero area.", field=field)
+    return poly

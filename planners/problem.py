@@ -1,0 +1,211 @@
+"""The planning nouns: problem, status, budget and result (OMPL's vocabulary, no lifecycle).
+
+A planner is a function ``plan(problem, params, *, rng, budget) -> PlanResult``. Expected
+outcomes (no path, timeout, local minimum) are a ``Status``; only invalid input raises, and
+only ``InvalidInput``.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+if TYPE_CHECKING:
+    from planners.grid import GridEnv
+    from planners.polygons import PolygonEnv
+
+
+class Status(str, Enum):
+    SOLVED = "SOLVED"
+    NO_VALID_PATH = "NO_VALID_PATH"
+    TIMEOUT = "TIMEOUT"
+    LOCAL_MINIMUM = "LOCAL_MINIMUM"
+    CANCELLED = "CANCELLED"
+    START_OUTSIDE_MAP = "START_OUTSIDE_MAP"
+    GOAL_OUTSIDE_MAP = "GOAL_OUTSIDE_MAP"
+    START_OCCUPIED = "START_OCCUPIED"
+    GOAL_OCCUPIED = "GOAL_OCCUPIED"
+
+
+class InvalidInput(ValueError):
+    """The one exception family planners raise: the input itself is wrong.
+
+    ``code`` is the stable error code (``VALIDATION_ERROR``, ``LIMIT_EXCEEDED``, ...), ``field``
+    a dotted path to the offending input where one is known.
+    """
+
+    def __init__(self, message: str, *, code: str = "VALIDATION_ERROR", field: str = "") -> None:
+        super().__init__(message)
+        self.code = code
+        self.field = field
+
+    def __reduce__(self) -> tuple[Any, ...]:  # picklable across the process pool
+        return (_rebuild_invalid_input, (str(self), self.code, self.field))
+
+
+def _rebuild_invalid_input(message: str, code: str, field: str) -> InvalidInput:
+    return InvalidInput(message, code=code, field=field)
+
+
+@dataclass(frozen=True)
+class Motion:
+    """Grid motion model (ALGORITHMS.md §0): 8-connected without corner cutting by default."""
+
+    connectivity: int = 8
+    allow_corner_cutting: bool = False
+
+
+@dataclass(frozen=True)
+class Problem:
+    """An environment (grid or polygons), a start and a goal in world metres."""
+
+    env: GridEnv | PolygonEnv
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    robot_radius: float = 0.0
+    motion: Motion = field(default_factory=Motion)
+    # Resolution used when a polygon map is rasterised for a grid planner.
+    raster_resolution: float | None = None
+
+
+@dataclass(frozen=True)
+class Progress:
+    iteration: int
+    best_length: float | None
+    elapsed_ms: float
+
+
+class Budget:
+    """Composable termination condition checked inside planner loops (OMPL's ``ptc``).
+
+    ``time_limit_s`` starts counting at construction. ``stop`` is a cancel flag (any callable
+    returning True when the caller wants the planner to stop), ``progress`` receives one
+    ``Progress`` per iteration of iterative planners.
+    """
+
+    def __init__(
+        self,
+        time_limit_s: float | None = None,
+        *,
+        max_iterations: int | None = None,
+        stop: Callable[[], bool] | None = None,
+        progress: Callable[[Progress], None] | None = None,
+    ) -> None:
+        self.started = time.monotonic()
+        self.deadline = None if time_limit_s is None else self.started + max(0.0, time_limit_s)
+        self.max_iterations = max_iterations
+        self._stop = stop
+        self._progress = progress
+
+    def elapsed_ms(self) -> float:
+        return (time.monotonic() - self.started) * 1000.0
+
+    def remaining_s(self) -> float:
+        if self.deadline is None:
+            return float("inf")
+        return max(0.0, self.deadline - time.monotonic())
+
+    def timed_out(self) -> bool:
+        return self.deadline is not None and time.monotonic() >= self.deadline
+
+    def cancelled(self) -> bool:
+        return self._stop is not None and bool(self._stop())
+
+    def exhausted(self, iteration: int = 0) -> Status | None:
+        """``None`` while the planner may go on, else the status to stop with."""
+        if self.cancelled():
+            return Status.CANCELLED
+        if self.timed_out():
+            return Status.TIMEOUT
+        if self.max_iterations is not None and iteration >= self.max_iterations:
+            return Status.TIMEOUT
+        return None
+
+    def report(self, iteration: int, best_length: float | None) -> None:
+        if self._progress is not None:
+            self._progress(Progress(iteration, best_length, self.elapsed_ms()))
+
+
+@dataclass
+class Convergence:
+    """One row per iteration (ALGORITHMS.md §0); NaN in ``iteration_best``/``mean_length``
+    means no ant arrived in that iteration (null on the wire)."""
+
+    best_length: np.ndarray
+    iteration_best: np.ndarray
+    mean_length: np.ndarray
+    arrived_fraction: np.ndarray
+    elapsed_ms: np.ndarray
+
+    @property
+    def iterations(self) -> int:
+        return int(self.best_length.shape[0])
+
+    def best_iteration(self) -> int | None:
+        """1-based first iteration whose best-so-far equals the final best."""
+        finite = np.isfinite(self.best_length)
+        if not finite.any():
+            return None
+        final = self.best_length[finite][-1]
+        return int(np.flatnonzero(self.best_length <= final)[0]) + 1
+
+    def truncated(self, n: int) -> Convergence:
+        return Convergence(
+            self.best_length[:n].copy(),
+            self.iteration_best[:n].copy(),
+            self.mean_length[:n].copy(),
+            self.arrived_fraction[:n].copy(),
+            self.elapsed_ms[:n].copy(),
+        )
+
+    @staticmethod
+    def empty(n: int) -> Convergence:
+        nan = np.full(n, np.nan)
+        return Convergence(nan.copy(), nan.copy(), nan.copy(), np.zeros(n), np.zeros(n))
+
+
+@dataclass
+class RawPath:
+    """A path before secondary optimisation (smoothing)."""
+
+    path: np.ndarray
+    length: float
+    turns: int
+
+
+@dataclass
+class PlanResult:
+    """What every planner returns. ``path`` is an ``(N, 2)`` array of world points or None.
+
+    Planners fill in what they know; ``planners.runner`` fills ``length``/``turns`` from
+    ``path``, ``planning_time_ms``, ``seed``, ``params`` and ``optimal``.
+    """
+
+    status: Status
+    path: np.ndarray | None = None
+    length: float | None = None
+    turns: int | None = None
+    cells: np.ndarray | None = None
+    raw: RawPath | None = None
+    convergence: Convergence | None = None
+    best_iteration: int | None = None
+    iterations: int | None = None
+    expanded: int | None = None
+    planning_time_ms: float = 0.0
+    seed: int | None = None
+    params: dict[str, Any] = field(default_factory=dict)
+    optimal: float | None = None
+    optimality_gap: float | None = None
+    graph: dict[str, Any] | None = None
+    extras: dict[str, Any] = field(default_factory=dict)
+    warnings: list[str] = field(default_factory=list)
+    message: str = ""
+
+    @property
+    def solved(self) -> bool:
+        return self.status is Status.SOLVED and self.path is not None

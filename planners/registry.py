@@ -1,0 +1,32 @@
+"""Every planner, in one literal dict: name → plan function, params class, map kind, docs.
+
+Adding an algorithm = one module + one line here + its params class. ``kind`` is the map kind
+the planner works on natively; the other kind is converted by ``planners.runner``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from planners.problem import PlanResult
+
+PlanFunction = Callable[..., PlanResult]  # plan(problem, params, *, rng, budget)
+
+
+@dataclass(frozen=True)
+class PlannerSpec:
+    plan: PlanFunction
+    params: type
+    kind: str  # "grid" or "polygons"
+    description: str
+    citation: str
+    any_angle: bool = False  # paths leave the 8-neighbour lattice (optimum = visibility graph)
+    stochastic: bool = False
+    join_style: str = "round"  # robot-radius inflation of polygon maps
+    warm_params: dict[str, Any] = field(default_factory=dict)  # small run for the pool's warm-up
+
+
+# One line per planner, in the order /v1/algorithms lists them.
+REGISTRY: dict[str, PlannerSpec] = {}

@@ -1,0 +1,204 @@
+"""The one way a problem gets planned: validate, convert, prove reachability, plan, measure.
+
+Every caller (the service's workers, tests, benchmarks) goes through ``run`` so that start/goal
+validation, robot-radius inflation, map-kind conversion, the reachability proof, endpoint
+stitching, metrics and ``compare_optimal`` happen once, the same way, for every planner.
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+from typing import Any
+
+import numpy as np
+import shapely
+from shapely.geometry import Point
+
+from planners import metrics
+from planners.convert import grid_to_polygons, rasterise
+from planners.grid import GridEnv
+from planners.params import as_dict, build_params
+from planners.polygons import PolygonEnv
+from planners.problem import Budget, InvalidInput, PlanResult, Problem, Status
+from planners.registry import REGISTRY, PlannerSpec
+
+DEFAULT_RASTER_CELLS = 200  # cells along the longer side when no raster resolution is given
+
+
+def spec_for(name: str) -> PlannerSpec:
+    try:
+        return REGISTRY[name]
+    except KeyError:
+        raise InvalidInput(
+            f"Unknown algorithm {name!r}; available: {sorted(REGISTRY)}.",
+            code="INVALID_PLANNER",
+            field="algorithm",
+        ) from None
+
+
+def native_env(
+    problem: Problem, kind: str, *, join_style: str = "round", max_cells: int | None = None
+) -> GridEnv | PolygonEnv:
+    """The problem's environment inflated by the robot radius, in the planner's map kind."""
+    env = problem.env
+    if isinstance(env, GridEnv):
+        env = env.inflated(problem.robot_radius)
+        return env if kind == "grid" else grid_to_polygons(env)
+    env = env.inflated(problem.robot_radius, join_style=join_style)
+    if kind == "grid":
+        xmin, ymin, xmax, ymax = env.extent
+        res = problem.raster_resolution or max(xmax - xmin, ymax - ymin) / DEFAULT_RASTER_CELLS
+        return rasterise(env, res, max_cells=max_cells)
+    return env
+
+
+def endpoint_status(env: GridEnv | PolygonEnv, problem: Problem) -> Status | None:
+    """Outside/occupied checks for start then goal; None when both are valid."""
+    checks = (
+        (problem.start, Status.START_OUTSIDE_MAP, Status.START_OCCUPIED),
+        (problem.goal, Status.GOAL_OUTSIDE_MAP, Status.GOAL_OCCUPIED),
+    )
+    for point, outside, occupied in checks:
+        if not env.contains(point):
+            return outside
+        if isinstance(env, GridEnv):
+            cell = env.cell_of(point)
+            if cell is None or env.blocked[cell]:
+                return occupied
+        elif env.occupied(point):
+            return occupied
+    return None
+
+
+def reachable(env: GridEnv | PolygonEnv, problem: Problem) -> bool:
+    """Proof of connectivity between start and goal (components of free space)."""
+    if isinstance(env, GridEnv):
+        labels = env.components(problem.motion)
+        a, b = env.cell_of(problem.start), env.cell_of(problem.goal)
+        return a is not None and b is not None and labels[a] != 0 and labels[a] == labels[b]
+    parts = list(getattr(env.free, "geoms", [env.free]))
+    if len(parts) == 1:
+        return True
+    # Parts that touch (e.g. at a vertex shared by two obstacles) are connected.
+    tol = 1e-9 * env.scale
+    root = list(range(len(parts)))
+
+    def find(i: int) -> int:
+        while root[i] != i:
+            root[i] = root[root[i]]
+            i = root[i]
+        return i
+
+    tree = shapely.STRtree(parts)
+    left, right = tree.query(parts, predicate="dwithin", distance=tol)
+    for i, j in zip(left.tolist(), right.tolist(), strict=True):
+        root[find(i)] = find(j)
+    dist_s = shapely.distance(parts, Point(problem.start))
+    dist_g = shapely.distance(parts, Point(problem.goal))
+    starts = {find(i) for i in np.flatnonzero(dist_s <= tol)}
+    goals = {find(i) for i in np.flatnonzero(dist_g <= tol)}
+    return bool(starts & goals)
+
+
+def stitch(path: np.ndarray, problem: Problem) -> np.ndarray:
+    """Make a grid path (cell centres) start at the exact start and end at the exact goal."""
+    pts = np.asarray(path, dtype=float)
+    start = np.array(problem.start, dtype=float)
+    goal = np.array(problem.goal, dtype=float)
+    if not np.allclose(pts[0], start, atol=1e-12):
+        pts = np.vstack([start, pts])
+    if not np.allclose(pts[-1], goal, atol=1e-12):
+        pts = np.vstack([pts, goal])
+    return pts
+
+
+def run(
+    name: str,
+    problem: Problem,
+    params: dict[str, Any] | None = None,
+    *,
+    seed: int | None = None,
+    budget: Budget | None = None,
+    compare_optimal: bool = False,
+    max_cells: int | None = None,
+) -> PlanResult:
+    """Plan ``problem`` with the registered planner ``name``; see the module docstring."""
+    t0 = time.perf_counter()
+    spec = spec_for(name)
+    built = build_params(spec.params, params)
+    budget = budget or Budget()
+    seed = int(np.random.SeedSequence().entropy % (2**63)) if seed is None else int(seed)
+    rng = np.random.Generator(np.random.PCG64(seed))
+
+    def finish(result: PlanResult) -> PlanResult:
+        result.seed = seed
+        result.params = as_dict(built)
+        result.planning_time_ms = (time.perf_counter() - t0) * 1000.0
+        return result
+
+    # Endpoints are judged on the map as given (inflated), then on the planner's own kind.
+    given_kind = "grid" if isinstance(problem.env, GridEnv) else "polygons"
+    given = native_env(problem, given_kind, join_style=spec.join_style)
+    status = endpoint_status(given, problem)
+    if status is None:
+        env = native_env(problem, spec.kind, join_style=spec.join_style, max_cells=max_cells)
+        status = endpoint_status(env, problem)
+        if status is not None and env is not given:
+            status_msg = "after rasterisation; try a finer raster_resolution"
+            return finish(PlanResult(status, message=f"{status.value} {status_msg}"))
+    if status is not None:
+        return finish(PlanResult(status))
+    native = replace(problem, env=env, robot_radius=0.0)
+    if not reachable(env, native):
+        return finish(PlanResult(Status.NO_VALID_PATH, message="start and goal are not connected"))
+    stop = budget.exhausted()
+    if stop is not None:
+        return finish(PlanResult(stop))
+
+    result = spec.plan(native, built, rng=rng, budget=budget)
+
+    if result.path is not None:
+        path = np.asarray(result.path, dtype=float)
+        if isinstance(env, GridEnv):
+            path = stitch(path, problem)
+        if not given.path_free(path) or not env.path_free(path):
+            raise RuntimeError(f"planner {name!r} returned a colliding path")  # a bug, never hide
+        result.path = path
+        result.length = metrics.length(path)
+        result.turns = metrics.turns(path)
+        if result.raw is not None and isinstance(env, GridEnv):
+            raw = stitch(result.raw.path, problem)
+            result.raw.path, result.raw.length = raw, metrics.length(raw)
+            result.raw.turns = metrics.turns(raw)
+    if result.convergence is not None:
+        result.iterations = result.convergence.iterations
+        result.best_iteration = result.convergence.best_iteration()
+    if compare_optimal and result.length is not None:
+        optimum = optimal_length(problem, any_angle=spec.any_angle or spec.kind != "grid")
+        if optimum is not None:
+            result.optimal = optimum
+            result.optimality_gap = metrics.optimality_gap(result.length, optimum)
+    return finish(result)
+
+
+def optimal_length(problem: Problem, *, any_angle: bool) -> float | None:
+    """A* length (grid paths) or visibility-graph length (any-angle and polygon paths)."""
+    reference = "visibility_graph" if any_angle else "astar"
+    if reference not in REGISTRY:
+        return None
+    result = run(reference, problem, seed=0, budget=Budget(60.0))
+    return result.length if result.status is Status.SOLVED else None
+
+
+def warm_up() -> None:
+    """Run every planner once on tiny maps so numba's compiled code is loaded (pool initializer)."""
+    grid = GridEnv.from_rows(["....", ".##.", "....", "...."])
+    polygons = PolygonEnv.from_spec(
+        [[[1.5, 1.5], [2.5, 1.5], [2.5, 2.5], [1.5, 2.5]]], bounds=[0, 0, 4, 4]
+    )
+    for name in REGISTRY:
+        for env in (grid, polygons):
+            problem = Problem(env, (0.5, 0.5), (3.5, 3.5), raster_resolution=0.5)
+            params = dict(REGISTRY[name].warm_params)
+            run(name, problem, params, seed=0, budget=Budget(30.0))
