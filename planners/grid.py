@@ -176,12 +176,12 @@ def _is_blocked(blocked: np.ndarray, row: int, col: int) -> bool:
     h, w = blocked.shape
     if row < 0 or col < 0 or row >= h or col >= w:
         return True  # outside the map counts as blocked
-    return blocked[row, col]
+    return bool(blocked[row, col])
 
 
 @njit(cache=True)
 def _near_int(x: float) -> bool:
-    return abs(x - np.round(x)) < 1e-9
+    return bool(abs(x - np.round(x)) < 1e-9)
 
 
 @njit(cache=True)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import operator
 from dataclasses import dataclass
 from typing import Any, TypeVar
 
@@ -90,10 +91,10 @@ def _check(name: str, value: Any, default: Any, spec: ParamSpec) -> Any:
         if not math.isfinite(value):
             raise InvalidInput(f"Parameter '{name}' has value {value!r}; not finite.", field=where)
     bounds = (
-        (spec.ge, lambda v, b: v >= b, ">="),
-        (spec.le, lambda v, b: v <= b, "<="),
-        (spec.gt, lambda v, b: v > b, ">"),
-        (spec.lt, lambda v, b: v < b, "<"),
+        (spec.ge, operator.ge, ">="),
+        (spec.le, operator.le, "<="),
+        (spec.gt, operator.gt, ">"),
+        (spec.lt, operator.lt, "<"),
     )
     for bound, ok, sign in bounds:
         if bound is not None and not ok(value, bound):

@@ -66,7 +66,7 @@ class PolygonEnv:
     @cached_property
     def scale(self) -> float:
         xmin, ymin, xmax, ymax = self.boundary.bounds
-        return max(xmax - xmin, ymax - ymin, 1.0)
+        return float(max(xmax - xmin, ymax - ymin, 1.0))
 
     @cached_property
     def _free_tolerant(self) -> shapely.Geometry:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from enum import Enum
+from enum import StrEnum
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -20,7 +20,7 @@ if TYPE_CHECKING:
     from planners.polygons import PolygonEnv
 
 
-class Status(str, Enum):
+class Status(StrEnum):
     SOLVED = "SOLVED"
     NO_VALID_PATH = "NO_VALID_PATH"
     TIMEOUT = "TIMEOUT"

@@ -96,8 +96,8 @@ def reachable(env: GridEnv | PolygonEnv, problem: Problem) -> bool:
         root[find(i)] = find(j)
     dist_s = shapely.distance(parts, Point(problem.start))
     dist_g = shapely.distance(parts, Point(problem.goal))
-    starts = {find(i) for i in np.flatnonzero(dist_s <= tol)}
-    goals = {find(i) for i in np.flatnonzero(dist_g <= tol)}
+    starts = {find(int(i)) for i in np.flatnonzero(dist_s <= tol)}
+    goals = {find(int(i)) for i in np.flatnonzero(dist_g <= tol)}
     return bool(starts & goals)
 
 
@@ -126,9 +126,10 @@ def run(
     """Plan ``problem`` with the registered planner ``name``; see the module docstring."""
     t0 = time.perf_counter()
     spec = spec_for(name)
-    built = build_params(spec.params, params)
+    built: Any = build_params(spec.params, params)
     budget = budget or Budget()
-    seed = int(np.random.SeedSequence().entropy % (2**63)) if seed is None else int(seed)
+    if seed is None:
+        seed = int(np.random.default_rng().integers(0, 2**63 - 1))
     rng = np.random.Generator(np.random.PCG64(seed))
 
     def finish(result: PlanResult) -> PlanResult:
