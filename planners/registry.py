@@ -24,6 +24,7 @@ class PlannerSpec:
     citation: str
     any_angle: bool = False  # paths leave the 8-neighbour lattice (optimum = visibility graph)
     stochastic: bool = False
+    reactive: bool = False  # may stop in a local minimum (LOCAL_MINIMUM) instead of searching on
     join_style: str = "round"  # robot-radius inflation of polygon maps
     warm_params: dict[str, Any] = field(default_factory=dict)  # small run for the pool's warm-up
 
