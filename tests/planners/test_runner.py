@@ -1,0 +1,98 @@
+"""The runner's shared steps, checked with tiny fake planners registered for the test."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import pytest
+
+from planners.grid import GridEnv
+from planners.params import NoParams
+from planners.polygons import PolygonEnv
+from planners.problem import Budget, InvalidInput, PlanResult, Problem, Status
+from planners.registry import REGISTRY, PlannerSpec
+from planners.runner import reachable, run
+
+
+@dataclass
+class Recorder:
+    path: np.ndarray | None
+    status: Status = Status.SOLVED
+    calls: int = 0
+
+    def __call__(self, problem: Problem, params: Any, *, rng: Any, budget: Budget) -> PlanResult:
+        self.calls += 1
+        return PlanResult(self.status, path=self.path)
+
+
+def register(monkeypatch: pytest.MonkeyPatch, plan: Recorder, kind: str = "grid") -> None:
+    spec = PlannerSpec(plan, NoParams, kind, "test planner", "none")
+    monkeypatch.setitem(REGISTRY, "fake", spec)
+
+
+GRID = GridEnv.from_rows(["...", ".#.", "..."])
+
+
+def test_grid_path_is_stitched_to_exact_endpoints(monkeypatch: pytest.MonkeyPatch) -> None:
+    centres = GRID.cell_centers(np.array([[2, 0], [2, 1], [2, 2], [1, 2], [0, 2]]))
+    register(monkeypatch, Recorder(centres))
+    result = run("fake", Problem(GRID, (0.2, 0.3), (2.9, 2.9)), seed=1)
+    assert result.status is Status.SOLVED
+    assert result.path is not None
+    assert np.allclose(result.path[0], (0.2, 0.3)) and np.allclose(result.path[-1], (2.9, 2.9))
+    assert result.length == pytest.approx(np.hypot(0.3, 0.2) + 4 + np.hypot(0.4, 0.4))
+    assert result.turns == 3
+    assert result.seed == 1
+
+
+def test_colliding_path_is_a_bug_not_a_result(monkeypatch: pytest.MonkeyPatch) -> None:
+    register(monkeypatch, Recorder(GRID.cell_centers(np.array([[2, 0], [0, 2]]))))
+    with pytest.raises(RuntimeError, match="colliding path"):
+        run("fake", Problem(GRID, (0.5, 0.5), (2.5, 2.5)))
+
+
+def test_unreachable_is_proved_before_planning(monkeypatch: pytest.MonkeyPatch) -> None:
+    plan = Recorder(None)
+    register(monkeypatch, plan)
+    env = GridEnv.from_rows([".#.", "#..", "..."])
+    result = run("fake", Problem(env, (0.5, 2.5), (2.5, 0.5)))
+    assert result.status is Status.NO_VALID_PATH and plan.calls == 0
+
+
+def test_corner_cutting_changes_connectivity() -> None:
+    env = GridEnv.from_rows([".#", "#."])
+    from planners.problem import Motion
+
+    strict = Problem(env, (0.5, 1.5), (1.5, 0.5))
+    cutting = Problem(env, (0.5, 1.5), (1.5, 0.5), motion=Motion(8, True))
+    assert not reachable(env, strict)
+    assert reachable(env, cutting)
+
+
+def test_robot_radius_inflates_before_endpoint_checks(monkeypatch: pytest.MonkeyPatch) -> None:
+    register(monkeypatch, Recorder(None))
+    env = GridEnv.from_rows([".....", ".....", "..#..", ".....", "....."])
+    near = tuple(env.cell_centers(np.array([[2, 1]]))[0])
+    assert run("fake", Problem(env, near, (4.5, 4.5), robot_radius=1.0)).status is (
+        Status.START_OCCUPIED
+    )
+    assert run("fake", Problem(env, near, (4.5, 4.5), robot_radius=0.9)).status is Status.SOLVED
+
+
+def test_polygon_parts_touching_at_a_vertex_are_connected() -> None:
+    # Two squares touching at (5, 5) split nothing: free space stays connected around them.
+    env = PolygonEnv.from_spec(
+        [[[0, 0], [5, 0], [5, 5], [0, 5]], [[5, 5], [10, 5], [10, 10], [5, 10]]],
+        bounds=[0, 0, 10, 10],
+    )
+    assert reachable(env, Problem(env, (7, 2), (2, 7)))
+    wall = PolygonEnv.from_spec([[[4, 0], [6, 0], [6, 10], [4, 10]]], bounds=[0, 0, 10, 10])
+    assert not reachable(wall, Problem(wall, (1, 1), (9, 9)))
+
+
+def test_unknown_algorithm_is_invalid_planner() -> None:
+    with pytest.raises(InvalidInput) as info:
+        run("no_such_planner", Problem(GRID, (0.5, 0.5), (2.5, 2.5)))
+    assert info.value.code == "INVALID_PLANNER"
