@@ -10,6 +10,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from planners import visibility
+from planners.params import NoParams
 from planners.problem import PlanResult
 
 PlanFunction = Callable[..., PlanResult]  # plan(problem, params, *, rng, budget)
@@ -30,4 +32,15 @@ class PlannerSpec:
 
 
 # One line per planner, in the order /v1/algorithms lists them.
-REGISTRY: dict[str, PlannerSpec] = {}
+REGISTRY: dict[str, PlannerSpec] = {
+    "visibility_graph": PlannerSpec(
+        visibility.plan,
+        NoParams,
+        "polygons",
+        "Exact Euclidean shortest path among polygons: visibility graph of the free region's "
+        "reflex corners, then A*.",
+        "Lozano-Pérez, T. and Wesley, M. A. (1979). An algorithm for planning collision-free "
+        "paths among polyhedral obstacles. Communications of the ACM 22(10), 560-570.",
+        any_angle=True,
+    ),
+}
