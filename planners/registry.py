@@ -10,7 +10,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from planners import visibility
+from planners import search, visibility
 from planners.params import NoParams
 from planners.problem import PlanResult
 
@@ -33,6 +33,34 @@ class PlannerSpec:
 
 # One line per planner, in the order /v1/algorithms lists them.
 REGISTRY: dict[str, PlannerSpec] = {
+    "astar": PlannerSpec(
+        search.plan_astar,
+        search.AStarParams,
+        "grid",
+        "A* on the grid with the octile heuristic: the exact shortest 8-connected path "
+        "(no corner cutting unless the motion allows it).",
+        "Hart, P. E., Nilsson, N. J. and Raphael, B. (1968). A formal basis for the heuristic "
+        "determination of minimum cost paths. IEEE Trans. Systems Science and Cybernetics 4(2), "
+        "100-107.",
+    ),
+    "dijkstra": PlannerSpec(
+        search.plan_dijkstra,
+        NoParams,
+        "grid",
+        "Dijkstra's algorithm on the grid: A*'s search loop without a heuristic (same optimum).",
+        "Dijkstra, E. W. (1959). A note on two problems in connexion with graphs. Numerische "
+        "Mathematik 1, 269-271.",
+    ),
+    "theta_star": PlannerSpec(
+        search.plan_theta_star,
+        NoParams,
+        "grid",
+        "Theta*: any-angle A* that relaxes a neighbour from the expanded cell's parent whenever "
+        "the parent sees it (the shared line of sight).",
+        "Nash, A., Daniel, K., Koenig, S. and Felner, A. (2007). Theta*: any-angle path planning "
+        "on grids. Proc. AAAI 2007, 1177-1183.",
+        any_angle=True,
+    ),
     "visibility_graph": PlannerSpec(
         visibility.plan,
         NoParams,
