@@ -101,14 +101,15 @@ def reachable(env: GridEnv | PolygonEnv, problem: Problem) -> bool:
     return bool(starts & goals)
 
 
-def stitch(path: np.ndarray, problem: Problem) -> np.ndarray:
-    """Make a grid path (cell centres) start at the exact start and end at the exact goal."""
+def stitch(path: np.ndarray, problem: Problem, *, reached: bool = True) -> np.ndarray:
+    """Make a grid path (cell centres) start at the exact start and, when it ``reached`` the
+    goal cell, end at the exact goal (a partial trajectory, e.g. LOCAL_MINIMUM, keeps its end)."""
     pts = np.asarray(path, dtype=float)
     start = np.array(problem.start, dtype=float)
     goal = np.array(problem.goal, dtype=float)
     if not np.allclose(pts[0], start, atol=1e-12):
         pts = np.vstack([start, pts])
-    if not np.allclose(pts[-1], goal, atol=1e-12):
+    if reached and not np.allclose(pts[-1], goal, atol=1e-12):
         pts = np.vstack([pts, goal])
     return pts
 
@@ -162,7 +163,7 @@ def run(
     if result.path is not None:
         path = np.asarray(result.path, dtype=float)
         if isinstance(env, GridEnv):
-            path = stitch(path, problem)
+            path = stitch(path, problem, reached=result.status is Status.SOLVED)
         if not given.path_free(path) or not env.path_free(path):
             raise RuntimeError(f"planner {name!r} returned a colliding path")  # a bug, never hide
         result.path = path
