@@ -39,7 +39,15 @@ class PolygonEnv:
         if boundary is not None:
             outer = _polygon(boundary, "map.boundary", "The boundary")
         elif bounds is not None:
-            xmin, ymin, xmax, ymax = (float(v) for v in bounds)
+            try:
+                xmin, ymin, xmax, ymax = (float(v) for v in bounds)
+            except (TypeError, ValueError):
+                raise InvalidInput(
+                    f"Bounds {bounds!r} must be four numbers [xmin, ymin, xmax, ymax].",
+                    field="map.bounds",
+                ) from None
+            if not all(map(np.isfinite, (xmin, ymin, xmax, ymax))):
+                raise InvalidInput(f"Bounds {list(bounds)} are not finite.", field="map.bounds")
             if not (xmax > xmin and ymax > ymin):
                 raise InvalidInput(
                     f"Bounds {list(bounds)} are empty; expected [xmin, ymin, xmax, ymax] with "
@@ -127,7 +135,10 @@ class PolygonEnv:
 
 
 def _polygon(points: Sequence[Sequence[float]], field: str, name: str) -> Polygon:
-    pts = np.asarray(points, dtype=float)
+    try:
+        pts = np.asarray(points, dtype=float)
+    except (TypeError, ValueError):  # ragged or non-numeric vertex lists
+        pts = np.zeros((0,))
     if pts.ndim != 2 or pts.shape[1] != 2:
         raise InvalidInput(f"{name} must be a list of [x, y] vertices.", field=field)
     if not np.isfinite(pts).all():
