@@ -1,0 +1,38 @@
+"""``GET /v1/algorithms``: every planner with its map kinds, docs and params schema, and the
+service limits."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, Field
+
+
+class AlgorithmInfo(BaseModel):
+    name: str
+    native_kind: str = Field(description="Map kind the planner works on natively.")
+    kinds: list[str] = Field(description="Map kinds accepted (the other one by conversion).")
+    description: str
+    citation: str
+    any_angle: bool
+    stochastic: bool
+    params_schema: dict[str, Any] = Field(description="JSON schema of the params object.")
+    defaults: dict[str, Any]
+
+
+class Limits(BaseModel):
+    max_body_bytes: int
+    max_grid_cells: int
+    max_raster_cells: int
+    max_polygons: int
+    max_vertices: int
+    max_ants_x_iterations: int
+    sync_time_limit_s: float
+    max_job_time_s: float
+    max_queue: int
+    job_ttl_s: float
+
+
+class AlgorithmsResponse(BaseModel):
+    algorithms: list[AlgorithmInfo]
+    limits: Limits

@@ -1,0 +1,62 @@
+"""The plan result on the wire (``POST /v1/plan`` answers it; a job's ``result`` holds it)."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+from schemas.common import Point
+
+Path = list[Point]
+
+
+class RawPathModel(BaseModel):
+    """The path before secondary optimisation (smoothing), where smoothing ran."""
+
+    path: Path
+    length: float
+    turns: int
+
+
+class ConvergenceModel(BaseModel):
+    """One row per iteration, as columns; null where no ant arrived in that iteration."""
+
+    iteration: list[int]
+    best_length: list[float | None]
+    iteration_best: list[float | None]
+    mean_length: list[float | None]
+    arrived_fraction: list[float | None]
+    elapsed_ms: list[float | None]
+
+
+class PlanResultModel(BaseModel):
+    """A planner's result: the path with its metrics, history and the effective inputs."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    status: str = Field(description="SOLVED, or the planner status of a failure.")
+    path: Path | None = Field(default=None, description="World points [x, y] from start to goal.")
+    length: float | None = Field(default=None, description="Path length in metres.")
+    turns: int | None = Field(default=None, description="Heading changes along the path.")
+    cells: list[tuple[int, int]] | None = Field(default=None, description="Grid cells [row, col].")
+    raw: RawPathModel | None = None
+    convergence: ConvergenceModel | None = None
+    best_iteration: int | None = Field(
+        default=None, description="1-based first iteration at the best."
+    )
+    iterations: int | None = None
+    expanded: int | None = Field(default=None, description="Nodes expanded (searches).")
+    planning_time_ms: float = Field(description="Time in the planner process, ms.")
+    seed: int | None = None
+    params: dict[str, Any] = Field(description="Effective params, after defaults.")
+    optimal: float | None = Field(
+        default=None, description="Optimal length (with compare_optimal)."
+    )
+    optimality_gap: float | None = Field(default=None, description="length / optimal − 1.")
+    graph: dict[str, Any] | None = Field(
+        default=None, description="Roadmap built (MAKLINK), if any."
+    )
+    extras: dict[str, Any] = Field(default_factory=dict, description="Planner-specific data.")
+    warnings: list[str] = Field(default_factory=list)
+    message: str = ""

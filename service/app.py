@@ -1,0 +1,89 @@
+"""The app factory: settings, middleware, problem+json handlers, routes and the lifespan.
+
+The lifespan owns the service's resources (Starlette's lifespan pattern, no module globals):
+it builds and starts the executor backend first (``app.state.backend``), registers its
+readiness check, and closes everything in reverse order on shutdown.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+from collections.abc import AsyncIterator
+from typing import Any
+
+from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
+
+from service import errors
+from service.backends.local import LocalBackend
+from service.errors import PROBLEM_JSON
+from service.middleware import BodyLimit, CatchAll
+from service.routes import algorithms, health, plan
+from service.settings import Settings
+
+log = logging.getLogger("service")
+
+DESCRIPTION = (
+    "Path planning for robot and AGV fleets: exact planners, ant colonies and fuzzy decision "
+    "trees on occupancy grids and polygon maps. Every error is RFC 9457 problem+json with a "
+    "stable `code`."
+)
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    """Build the app; ``settings`` default to the ``PLANNER_*`` environment."""
+    settings = settings or Settings()
+
+    @contextlib.asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        async with contextlib.AsyncExitStack() as stack:
+            backend = LocalBackend(
+                settings.workers, start_method=settings.start_method, warm=settings.warm_up
+            )
+            stack.push_async_callback(backend.close)
+            await backend.start()
+            app.state.backend = backend
+            app.state.ready_checks["pool"] = backend.healthy
+            # -- job store + job manager (issue 6) go here: build them on app.state, register
+            # -- their readiness check, and push their close onto `stack` (closed before the
+            # -- backend, in reverse order).
+            log.info("planning pool ready: %d workers", settings.workers)
+            yield
+
+    app = FastAPI(
+        title="Path planner",
+        version="0.1.0",
+        description=DESCRIPTION,
+        lifespan=lifespan,
+    )
+    app.state.settings = settings
+    app.state.ready_checks = {}
+    errors.install(app)
+    app.include_router(plan.router)
+    app.include_router(algorithms.router)
+    app.include_router(health.router)
+    # -- jobs router (issue 6): app.include_router(jobs.router)
+    app.add_middleware(BodyLimit, max_body_bytes=settings.max_body_bytes)
+    app.add_middleware(CatchAll)  # added last = outermost
+    app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
+    return app
+
+
+def _openapi(app: FastAPI) -> dict[str, Any]:
+    """FastAPI's schema, with error responses declared as ``application/problem+json``."""
+    if app.openapi_schema is None:
+        schema = get_openapi(
+            title=app.title,
+            version=app.version,
+            description=app.description,
+            routes=app.routes,
+        )
+        for path in schema.get("paths", {}).values():
+            for operation in path.values():
+                for status, response in operation.get("responses", {}).items():
+                    content = response.get("content", {})
+                    if str(status)[0] in "45" and "application/json" in content:
+                        content[PROBLEM_JSON] = content.pop("application/json")
+        app.openapi_schema = schema
+    return app.openapi_schema

@@ -1,0 +1,1 @@
+"""Executor backends: where planning runs (``local`` = a process pool on this machine)."""

@@ -1,0 +1,222 @@
+"""``LocalBackend``: planning in a ``ProcessPoolExecutor`` on this machine (the default).
+
+- Context: forkserver (spawn where unavailable); the forkserver preloads ``service.worker`` (which
+  imports only ``planners``), so a rebuilt pool's workers start with numpy/numba imported.
+- Initializer: ``service.worker.initialize`` warms numba; ``start`` waits until every worker
+  has answered a ping, i.e. finished warming up.
+- Progress: one ``multiprocessing.Queue`` per pool generation (a worker killed while writing
+  could leave a queue locked, so a rebuilt pool gets a fresh one); a reader thread dispatches
+  ``(task_id, Progress)`` to the ``on_progress`` callback on the event loop.
+- Cancel flags: a shared byte array (``service.worker``), one slot per submitted task; a slot is
+  freed when the worker is done with its task, never earlier. The array outlives pool rebuilds.
+- A dead worker (``BrokenProcessPool``) fails every in-flight task with ``WorkerLost``; the pool
+  is rebuilt once per breakage, so the next ``run`` works.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import concurrent.futures
+import contextlib
+import logging
+import multiprocessing
+import queue
+import threading
+from collections.abc import Callable
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import replace
+from typing import Any
+
+from planners.problem import PlanResult, Progress
+from service import worker
+from service.worker import Task
+
+__all__ = ["LocalBackend", "Task", "WorkerLost"]
+
+log = logging.getLogger("service.backends.local")
+
+CANCEL_SLOTS = 4096  # tasks in flight at once (queued in the pool or running)
+
+
+class WorkerLost(Exception):
+    """The process running the task died (BrokenProcessPool)."""
+
+
+class _Generation:
+    """One pool with its own progress queue and reader thread."""
+
+    def __init__(self, ctx: Any, workers: int, cancel: Any, warm: bool, number: int) -> None:
+        self.number = number
+        self.progress: Any = ctx.Queue()
+        self.pool = concurrent.futures.ProcessPoolExecutor(
+            max_workers=workers,
+            mp_context=ctx,
+            initializer=worker.initialize,
+            initargs=(self.progress, cancel, warm),
+        )
+        self.stopping = threading.Event()
+        self.reader: threading.Thread | None = None
+
+    def start_reader(self, dispatch: Callable[[str, Progress], None]) -> None:
+        def read() -> None:
+            while not self.stopping.is_set():
+                try:
+                    task_id, progress = self.progress.get(timeout=0.2)
+                except queue.Empty:
+                    continue
+                except (EOFError, OSError, ValueError):  # queue closed or torn by a dead worker
+                    return
+                dispatch(task_id, progress)
+
+        self.reader = threading.Thread(target=read, name=f"progress-{self.number}", daemon=True)
+        self.reader.start()
+
+    def broken(self) -> bool:
+        return bool(getattr(self.pool, "_broken", False))
+
+    def close(self, *, wait: bool) -> None:
+        self.stopping.set()
+        self.pool.shutdown(wait=wait, cancel_futures=True)
+        if self.reader is not None and wait:
+            self.reader.join(timeout=1.0)
+        self.progress.cancel_join_thread()
+        self.progress.close()
+
+
+class LocalBackend:
+    def __init__(self, workers: int, *, start_method: str = "forkserver", warm: bool = True):
+        if start_method not in multiprocessing.get_all_start_methods():
+            start_method = "spawn"
+        self.workers = workers
+        self.warm = warm
+        self._ctx: Any = multiprocessing.get_context(start_method)
+        if start_method == "forkserver":
+            self._ctx.set_forkserver_preload(["service.worker"])
+        self._cancel: Any = self._ctx.Array("b", CANCEL_SLOTS, lock=False)
+        self._free_slots = list(range(CANCEL_SLOTS - 1, -1, -1))
+        self._slots: dict[str, int] = {}  # task_id → slot of its newest submission
+        self._listeners: dict[str, Callable[[Progress], None]] = {}
+        self._generation: _Generation | None = None
+        self._count = 0
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._rebuild_lock = asyncio.Lock()
+        self._closed = False
+
+    # -- lifecycle ------------------------------------------------------------------------
+    async def start(self) -> None:
+        """Create the pool and wait until every worker has warmed up."""
+        self._loop = asyncio.get_running_loop()
+        self._closed = False
+        generation = self._new_generation()
+        pings = [generation.pool.submit(worker.ping) for _ in range(self.workers)]
+        await asyncio.gather(*(asyncio.wrap_future(p) for p in pings))
+
+    async def close(self) -> None:
+        self._closed = True
+        generation, self._generation = self._generation, None
+        if generation is not None:
+            await asyncio.to_thread(generation.close, wait=True)
+
+    def healthy(self) -> bool:
+        """The pool exists, is not shutting down and has not lost a worker."""
+        generation = self._generation
+        return generation is not None and not self._closed and not generation.broken()
+
+    @property
+    def pids(self) -> list[int]:
+        generation = self._generation
+        if generation is None:
+            return []
+        processes: dict[int, Any] = getattr(generation.pool, "_processes", None) or {}
+        return sorted(processes)
+
+    # -- planning -------------------------------------------------------------------------
+    async def run(
+        self, task: Task, *, on_progress: Callable[[Progress], None] | None = None
+    ) -> PlanResult:
+        """Plan ``task`` in the pool. Raises the planner's ``InvalidInput`` unchanged and
+        ``WorkerLost`` if the worker died (after rebuilding the pool)."""
+        if self._closed or self._generation is None:
+            raise RuntimeError("the planning pool is not running")
+        generation = self._generation
+        if generation.broken():
+            generation = await self._rebuild(generation)
+        slot = self._take_slot(task.task_id)
+        if on_progress is not None:
+            self._listeners[task.task_id] = on_progress
+        try:
+            future = generation.pool.submit(worker.execute, replace(task, slot=slot))
+        except (BrokenProcessPool, RuntimeError) as exc:
+            self._release(task.task_id, slot)
+            await self._rebuild(generation)
+            raise WorkerLost(f"the planning pool was broken: {exc}") from exc
+        future.add_done_callback(lambda _f: self._release_threadsafe(task.task_id, slot))
+        try:
+            return await asyncio.wrap_future(future)
+        except asyncio.CancelledError:
+            self._cancel[slot] = 1  # the caller gave up: stop the planner at its next check
+            raise
+        except BrokenProcessPool as exc:
+            await self._rebuild(generation)
+            raise WorkerLost("the worker process running this task died") from exc
+
+    def cancel(self, task_id: str) -> None:
+        """Set the stop flag the task's budget polls (no-op for unknown or finished tasks)."""
+        slot = self._slots.get(task_id)
+        if slot is not None:
+            self._cancel[slot] = 1
+
+    # -- internals ------------------------------------------------------------------------
+    def _new_generation(self) -> _Generation:
+        self._count += 1
+        generation = _Generation(self._ctx, self.workers, self._cancel, self.warm, self._count)
+        generation.start_reader(self._dispatch_threadsafe)
+        self._generation = generation
+        return generation
+
+    async def _rebuild(self, broken: _Generation) -> _Generation:
+        """Replace ``broken`` by a fresh pool, once, however many tasks noticed it."""
+        async with self._rebuild_lock:
+            current = self._generation
+            if current is not broken and current is not None:
+                return current
+            log.warning("planning pool generation %d broke; rebuilding", broken.number)
+            with contextlib.suppress(Exception):
+                await asyncio.to_thread(broken.close, wait=False)
+            if self._closed:
+                raise RuntimeError("the planning pool is closed")
+            return self._new_generation()
+
+    def _take_slot(self, task_id: str) -> int:
+        slot = self._free_slots.pop() if self._free_slots else -1
+        if slot >= 0:
+            self._cancel[slot] = 0
+            self._slots[task_id] = slot
+        return slot
+
+    def _release(self, task_id: str, slot: int) -> None:
+        if slot >= 0:
+            self._free_slots.append(slot)
+            if self._slots.get(task_id) == slot:
+                del self._slots[task_id]
+                self._listeners.pop(task_id, None)
+
+    def _release_threadsafe(self, task_id: str, slot: int) -> None:
+        loop = self._loop
+        if loop is not None and not loop.is_closed():
+            with contextlib.suppress(RuntimeError):  # loop closed meanwhile
+                loop.call_soon_threadsafe(self._release, task_id, slot)
+
+    def _dispatch(self, task_id: str, progress: Progress) -> None:
+        listener = self._listeners.get(task_id)
+        if listener is not None:
+            try:
+                listener(progress)
+            except Exception:
+                log.exception("progress listener of task %s failed", task_id)
+
+    def _dispatch_threadsafe(self, task_id: str, progress: Progress) -> None:
+        loop = self._loop
+        if loop is not None and not loop.is_closed():
+            with contextlib.suppress(RuntimeError):
+                loop.call_soon_threadsafe(self._dispatch, task_id, progress)

@@ -1,0 +1,222 @@
+"""Wire ↔ planners: a request becomes a ``Task`` (with a ``Problem``), a ``PlanResult`` becomes
+the wire result. Used by ``POST /v1/plan`` and by jobs alike.
+
+``jsonable`` is the one generic numpy → JSON conversion: planners put numpy arrays and scalars
+in ``graph`` and ``extras``; NaN and ±Infinity become null.
+"""
+
+from __future__ import annotations
+
+import math
+import uuid
+from collections.abc import Mapping
+from dataclasses import fields, is_dataclass
+from enum import Enum
+from typing import Any
+
+import numpy as np
+
+from planners.grid import GridEnv
+from planners.polygons import PolygonEnv
+from planners.problem import Motion, PlanResult, Problem
+from schemas.maps import GridMap
+from schemas.requests import RequestBase
+from service.errors import ProblemError, field_error
+from service.settings import Settings
+from service.worker import Task
+
+# extras keys holding a whole-map field (fuzzy planners); returned only with include_field.
+FIELD_EXTRAS = ("field", "environment_matrix", "potential_field")
+
+CONVERGENCE_COLUMNS = ("best_length", "iteration_best", "mean_length", "arrived_fraction")
+
+
+def limit_exceeded(field: str, detail: str) -> ProblemError:
+    return ProblemError(
+        422,
+        "LIMIT_EXCEEDED",
+        "Request exceeds a service limit",
+        detail,
+        errors=[field_error(field, detail, "limit_exceeded")],
+    )
+
+
+def check_limits(request: RequestBase, settings: Settings, *, time_cap_s: float) -> None:
+    """Raise LIMIT_EXCEEDED for a request over one of the service's semantic limits."""
+    m = request.map
+    if isinstance(m, GridMap):
+        h, w = m.shape
+        if h * w > settings.max_grid_cells:
+            where = "map.rows" if m.rows is not None else "map.cells"
+            raise limit_exceeded(
+                where,
+                f"The grid has {h}x{w} = {h * w} cells; the limit is {settings.max_grid_cells} "
+                "(PLANNER_MAX_GRID_CELLS).",
+            )
+    else:
+        if len(m.obstacles) > settings.max_polygons:
+            raise limit_exceeded(
+                "map.obstacles",
+                f"The map has {len(m.obstacles)} obstacle polygons; the limit is "
+                f"{settings.max_polygons} (PLANNER_MAX_POLYGONS).",
+            )
+        for i, polygon in enumerate(m.obstacles):
+            if len(polygon) > settings.max_vertices:
+                raise limit_exceeded(
+                    f"map.obstacles.{i}",
+                    f"Obstacle {i} has {len(polygon)} vertices; the limit is "
+                    f"{settings.max_vertices} (PLANNER_MAX_VERTICES).",
+                )
+    ants = getattr(request.params, "ants", None)
+    iterations = getattr(request.params, "iterations", None)
+    if isinstance(ants, int) and isinstance(iterations, int):
+        if ants * iterations > settings.max_ants_x_iterations:
+            raise limit_exceeded(
+                "params.ants",
+                f"ants x iterations = {ants} x {iterations} = {ants * iterations}; the limit is "
+                f"{settings.max_ants_x_iterations} (PLANNER_MAX_ANTS_X_ITERATIONS).",
+            )
+    if request.time_limit_s is not None and request.time_limit_s > time_cap_s:
+        raise limit_exceeded(
+            "time_limit_s",
+            f"time_limit_s is {request.time_limit_s:g} s; the limit for this endpoint is "
+            f"{time_cap_s:g} s.",
+        )
+
+
+def to_problem(request: RequestBase) -> Problem:
+    """Build the planners' problem; raises ``InvalidInput`` naming the bad row or polygon."""
+    m = request.map
+    env: GridEnv | PolygonEnv
+    if isinstance(m, GridMap):
+        if m.rows is not None:
+            env = GridEnv.from_rows(m.rows, m.resolution, m.origin)
+        else:
+            env = GridEnv.from_cells(m.cells or [], m.resolution, m.origin)
+    else:
+        env = PolygonEnv.from_spec(m.obstacles, bounds=m.bounds)
+    return Problem(
+        env,
+        request.start,
+        request.goal,
+        robot_radius=request.robot_radius,
+        motion=Motion(request.connectivity, request.allow_corner_cutting),
+        raster_resolution=request.raster_resolution,
+    )
+
+
+def to_task(
+    request: RequestBase, settings: Settings, *, time_cap_s: float, task_id: str | None = None
+) -> Task:
+    """Check limits, build the problem and package everything a worker needs."""
+    check_limits(request, settings, time_cap_s=time_cap_s)
+    return Task(
+        task_id=task_id or uuid.uuid4().hex,
+        algorithm=request.algorithm,
+        problem=to_problem(request),
+        params=request.params.model_dump(),
+        seed=request.seed,
+        time_limit_s=request.time_limit_s or time_cap_s,
+        compare_optimal=request.compare_optimal,
+        max_cells=settings.max_raster_cells,
+    )
+
+
+# -- results -------------------------------------------------------------------------------
+def _finite_or_none(value: float) -> float | None:
+    return value if math.isfinite(value) else None
+
+
+def jsonable(value: Any) -> Any:
+    """Plain JSON data from numpy arrays/scalars, dataclasses, enums, mappings and sequences."""
+    if value is None or isinstance(value, bool | int | str):
+        return value
+    if isinstance(value, float):
+        return _finite_or_none(value)
+    if isinstance(value, np.ndarray):
+        if value.dtype.kind == "f":
+            if np.isfinite(value).all():
+                return value.tolist()
+            finite = np.isfinite(value)
+            return [
+                v if ok else None for v, ok in zip(value.tolist(), finite.tolist(), strict=True)
+            ]
+        if value.dtype.kind in "biu":
+            return value.tolist()
+        return [jsonable(v) for v in value.tolist()]
+    if isinstance(value, np.generic):
+        return jsonable(value.item())
+    if isinstance(value, Enum):
+        return jsonable(value.value)
+    if isinstance(value, Mapping):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, list | tuple | set | frozenset):
+        return [jsonable(v) for v in value]
+    if is_dataclass(value) and not isinstance(value, type):
+        return {f.name: jsonable(getattr(value, f.name)) for f in fields(value)}
+    return str(value)
+
+
+def result_to_wire(result: PlanResult, *, include_field: bool = False) -> dict[str, Any]:
+    """The wire form of a ``PlanResult`` (matches ``schemas.results.PlanResultModel``)."""
+    convergence = None
+    if result.convergence is not None:
+        c = result.convergence
+        convergence = {
+            "iteration": list(range(1, c.iterations + 1)),
+            **{name: jsonable(np.asarray(getattr(c, name))) for name in CONVERGENCE_COLUMNS},
+            "elapsed_ms": jsonable(np.asarray(c.elapsed_ms)),
+        }
+    raw = None
+    if result.raw is not None:
+        raw = {
+            "path": jsonable(np.asarray(result.raw.path, dtype=float)),
+            "length": jsonable(result.raw.length),
+            "turns": int(result.raw.turns),
+        }
+    extras = result.extras or {}
+    if not include_field:
+        extras = {k: v for k, v in extras.items() if k not in FIELD_EXTRAS}
+    return {
+        "status": result.status.value,
+        "path": None if result.path is None else jsonable(np.asarray(result.path, dtype=float)),
+        "length": jsonable(result.length),
+        "turns": jsonable(result.turns),
+        "cells": None if result.cells is None else jsonable(np.asarray(result.cells)),
+        "raw": raw,
+        "convergence": convergence,
+        "best_iteration": jsonable(result.best_iteration),
+        "iterations": jsonable(result.iterations),
+        "expanded": jsonable(result.expanded),
+        "planning_time_ms": jsonable(result.planning_time_ms),
+        "seed": jsonable(result.seed),
+        "params": jsonable(result.params),
+        "optimal": jsonable(result.optimal),
+        "optimality_gap": jsonable(result.optimality_gap),
+        "graph": jsonable(result.graph),
+        "extras": jsonable(extras),
+        "warnings": [str(w) for w in result.warnings],
+        "message": result.message,
+    }
+
+
+# Members of a failed result carried by its problem+json (e.g. where the agent got stuck).
+PROBLEM_MEMBERS = (
+    "path",
+    "length",
+    "turns",
+    "cells",
+    "convergence",
+    "iterations",
+    "planning_time_ms",
+    "seed",
+    "params",
+    "extras",
+)
+
+
+def failure_members(wire: dict[str, Any]) -> dict[str, Any]:
+    """The non-empty result members a failure's problem document carries."""
+    out = {"planner_status": wire["status"]}
+    out.update({k: wire[k] for k in PROBLEM_MEMBERS if wire.get(k) not in (None, {}, [])})
+    return out

@@ -1,0 +1,68 @@
+"""Service settings, read from ``PLANNER_*`` environment variables (pydantic-settings).
+
+Built by the app factory (``service.app.create_app``) or ``python -m service``, never at import
+time. Every limit the API enforces lives here and is published by ``GET /v1/algorithms``.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Literal
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+def available_cpus() -> int:
+    """CPUs this process may run on (container CPU sets included)."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
+class Settings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="PLANNER_", extra="ignore", frozen=True)
+
+    # -- server -------------------------------------------------------------------------
+    host: str = Field(default="127.0.0.1", description="Interface uvicorn listens on.")
+    port: int = Field(default=8000, ge=0, le=65535, description="TCP port uvicorn listens on.")
+    log_level: Literal["critical", "error", "warning", "info", "debug"] = "info"
+    access_log: bool = Field(default=True, description="Log one line per request.")
+
+    # -- worker pool --------------------------------------------------------------------
+    workers: int = Field(
+        default_factory=available_cpus, ge=1, le=256, description="Planning processes."
+    )
+    start_method: Literal["forkserver", "spawn"] = Field(
+        default="forkserver", description="multiprocessing start method of the pool."
+    )
+    warm_up: bool = Field(default=True, description="Warm numba in every worker before serving.")
+
+    # -- request limits -----------------------------------------------------------------
+    max_body_bytes: int = Field(
+        default=16 * 1024 * 1024, ge=1024, description="Request body bytes."
+    )
+    max_grid_cells: int = Field(default=4_194_304, ge=1, description="Cells of a grid map (H x W).")
+    max_raster_cells: int = Field(
+        default=4_194_304,
+        ge=1,
+        description="Cells when a polygon map is rasterised for a grid planner.",
+    )
+    max_polygons: int = Field(default=2000, ge=1, description="Obstacle polygons of a polygon map.")
+    max_vertices: int = Field(default=2000, ge=3, description="Vertices of one obstacle polygon.")
+    max_ants_x_iterations: int = Field(
+        default=2_000_000, ge=1, description="ants x iterations of an ant-colony request."
+    )
+    sync_time_limit_s: float = Field(
+        default=30.0, gt=0, description="Largest (and default) time_limit_s of POST /v1/plan."
+    )
+    hard_cap_grace_s: float = Field(
+        default=5.0, ge=0, description="Extra seconds before POST /v1/plan gives up on a worker."
+    )
+
+    # -- jobs (issue 6) -----------------------------------------------------------------
+    max_job_time_s: float = Field(default=600.0, gt=0, description="Largest time_limit_s of a job.")
+    max_queue: int = Field(default=64, ge=1, description="Jobs queued or running at once.")
+    job_ttl_s: float = Field(default=3600.0, gt=0, description="Seconds a finished job is kept.")
+    db: str = Field(default="./data/jobs.sqlite3", description="SQLite job store file.")

@@ -1,0 +1,105 @@
+"""The only code that runs in the pool's processes: it imports ``planners`` and the stdlib only.
+
+``initialize`` is the pool initializer: it keeps the process-wide progress queue and cancel-flag
+array handed in through ``initargs`` and warms numba (``planners.runner.warm_up``) so that no
+request pays for compilation. ``execute`` builds the task's ``Budget`` (cooperative deadline, the
+stop flag of the task's slot, a throttled progress callback) and calls ``planners.runner.run``.
+
+Cancel flags are one shared byte array (``multiprocessing.Array``, no lock): the backend gives
+every submitted task a free slot index, a cancel sets that byte to 1, and the budget reads it
+once per iteration. Reading one byte of shared memory costs nanoseconds, so planners may poll it
+as often as they like.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from planners.problem import Budget, PlanResult, Problem, Progress
+from planners.runner import run, warm_up
+
+PROGRESS_INTERVAL_S = 0.05  # at most ~20 progress messages per second per task
+
+
+@dataclass(frozen=True)
+class Task:
+    """Everything a worker needs to plan one problem (picklable)."""
+
+    task_id: str  # job id, or a fresh uuid for POST /v1/plan
+    algorithm: str
+    problem: Problem
+    params: dict[str, Any]
+    seed: int | None
+    time_limit_s: float  # cooperative deadline inside the planner (Budget)
+    compare_optimal: bool = False
+    max_cells: int | None = None
+    slot: int = -1  # cancel-flag slot, assigned by the backend on submission
+
+
+@dataclass
+class _Channels:
+    progress: Any = None  # multiprocessing.Queue of (task_id, Progress)
+    cancel: Any = None  # multiprocessing.Array('b') of cancel flags, by slot
+
+
+_channels = _Channels()  # this worker process's handles (set once, by the initializer)
+
+
+def initialize(progress: Any, cancel: Any, warm: bool) -> None:
+    """Pool initializer: keep the channels, then warm numba's compiled planners."""
+    _channels.progress = progress
+    _channels.cancel = cancel
+    if warm:
+        warm_up()
+
+
+def ping() -> int:
+    """A no-op task; its answer proves the worker finished ``initialize``."""
+    return os.getpid()
+
+
+def loaded_top_level_modules() -> list[str]:
+    """Top-level packages imported in this worker (tests check that no web stack leaks in)."""
+    return sorted({name.partition(".")[0] for name in sys.modules})
+
+
+def execute(task: Task) -> PlanResult:
+    """Plan ``task`` under its budget; exceptions (InvalidInput, bugs) propagate to the caller."""
+    flags = _channels.cancel
+    slot = task.slot
+    stop = None
+    if flags is not None and 0 <= slot < len(flags):
+
+        def stop() -> bool:
+            return bool(flags[slot])
+
+    budget = Budget(task.time_limit_s, stop=stop, progress=_progress_sender(task.task_id))
+    return run(
+        task.algorithm,
+        task.problem,
+        task.params,
+        seed=task.seed,
+        budget=budget,
+        compare_optimal=task.compare_optimal,
+        max_cells=task.max_cells,
+    )
+
+
+def _progress_sender(task_id: str) -> Any:
+    queue = _channels.progress
+    if queue is None:
+        return None
+    last = -PROGRESS_INTERVAL_S
+
+    def send(progress: Progress) -> None:
+        nonlocal last
+        now = time.monotonic()
+        if now - last >= PROGRESS_INTERVAL_S:
+            last = now
+            queue.put_nowait((task_id, progress))
+
+    return send
