@@ -1,0 +1,560 @@
+"""The job manager: admission, dispatch to the executor backend, progress, cancellation, retries.
+
+Strategy: every state change happens on the event loop, so the scheduler needs no locks.
+``_pump`` runs after anything that frees a pool slot or queues work and hands free slots out,
+first to waiting ``/v1/plan`` calls (interactive, with a hard cap) and then to queued jobs in
+FIFO order; at most ``workers`` tasks are ever in the backend. Live jobs (queued or running)
+are held in memory with their latest progress and written through to the store on every state
+change; the store is the source of truth for everything else and for recovery.
+
+Worker deaths: the backend raises ``WorkerLost`` for every task of a broken pool. The job is
+put back at the head of the queue; a job whose worker died twice fails with ``WORKER_LOST``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import dataclasses
+import hashlib
+import json
+import logging
+import math
+import time
+import uuid
+from collections import deque
+from collections.abc import AsyncIterator, Callable
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from fastapi import FastAPI
+from pydantic import ValidationError
+
+from planners.problem import InvalidInput, PlanResult, Progress, Status
+from schemas.requests import parse_request
+from service.backends.local import Task, WorkerLost
+from service.convert import failure_members, result_to_wire, to_task
+from service.errors import (
+    INVALID_INPUT_TITLES,
+    ProblemError,
+    field_error,
+    from_invalid_input,
+    from_status,
+    from_validation_errors,
+)
+from service.settings import Settings
+from service.store import JobRecord, JobState, JobStore, Page, SqliteJobStore
+
+log = logging.getLogger(__name__)
+
+MAX_WORKER_DEATHS = 2  # a job whose worker died this many times fails with WORKER_LOST
+
+
+class Backend(Protocol):
+    async def run(
+        self, task: Any, *, on_progress: Callable[[Progress], None] | None = None
+    ) -> PlanResult: ...
+
+    def cancel(self, task_id: str) -> None: ...
+
+
+class Codec(Protocol):
+    """Wire ↔ planner conversions the manager needs (``WireCodec`` below)."""
+
+    def task(self, job_id: str, request: dict[str, Any], parsed: Any = None) -> Any:
+        """The backend task of a request; raises ``ProblemError``/``InvalidInput`` (422)."""
+
+    def outcome(
+        self, job_id: str, request: dict[str, Any], result: PlanResult
+    ) -> tuple[JobState, dict[str, Any] | None, dict[str, Any] | None]:
+        """Final state, wire result and problem details of a planner's result."""
+
+    def problem(self, job_id: str, code: str, detail: str) -> dict[str, Any]:
+        """Problem details (RFC 9457 members) of a failed or cancelled job."""
+
+
+@dataclass(frozen=True)
+class JobEvent:
+    """What subscribers receive: ``state`` (with a snapshot of the job) or ``progress``."""
+
+    kind: str
+    job: JobRecord | None = None
+    progress: dict[str, Any] | None = None
+
+
+@dataclass(eq=False)
+class _Live:
+    record: JobRecord
+    task: Any = None  # prepared backend task, built once (at submission or first dispatch)
+    subscribers: list[asyncio.Queue[JobEvent]] = field(default_factory=list)
+    deleted: bool = False
+
+
+def request_digest(request: dict[str, Any]) -> str:
+    """Digest of a request's canonical JSON (Idempotency-Key replays must match it)."""
+    text = json.dumps(request, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()
+
+
+def _finite(value: float | None) -> float | None:
+    return value if value is not None and math.isfinite(value) else None
+
+
+class JobManager:
+    def __init__(
+        self,
+        store: JobStore,
+        backend: Backend,
+        codec: Codec,
+        *,
+        workers: int,
+        max_queue: int,
+        job_ttl_s: float,
+    ) -> None:
+        self.store = store
+        self.backend = backend
+        self.codec = codec
+        self.workers = workers
+        self.max_queue = max_queue
+        self.job_ttl_s = job_ttl_s
+        self._free = workers
+        self._pending: deque[str] = deque()  # queued job ids, FIFO
+        self._sync_waiters: deque[asyncio.Future[None]] = deque()
+        self._live: dict[str, _Live] = {}
+        self._tasks: set[asyncio.Task[None]] = set()
+        self._running: dict[str, asyncio.Task[None]] = {}
+        self._sweeper: asyncio.Task[None] | None = None
+        self._mean_run_s = 1.0  # running mean of job run times, for Retry-After
+        self._closing = False
+
+    # -- lifecycle ------------------------------------------------------------------------
+
+    async def start(self) -> None:
+        """Re-queue what a previous process left queued or running, start the TTL sweeper."""
+        for record in await self.store.recover():
+            live = _Live(record)
+            self._live[record.id] = live
+            if record.cancel_requested:
+                await self._finish(live, JobState.CANCELLED, error=self._cancelled(record.id))
+            elif record.worker_deaths >= MAX_WORKER_DEATHS:
+                await self._finish(live, JobState.FAILED, error=self._worker_lost(record.id))
+            else:
+                self._pending.append(record.id)
+        if self._pending:
+            log.info("recovered %d unfinished jobs", len(self._pending))
+        self._pump()
+        self._sweeper = asyncio.create_task(self._sweep(), name="job-ttl-sweeper")
+
+    async def close(self) -> None:
+        """Stop dispatching; jobs still running are stored back as queued (re-run on start)."""
+        self._closing = True
+        if self._sweeper is not None:
+            self._sweeper.cancel()
+        running = list(self._running.items())
+        for _, job_task in running:
+            job_task.cancel()
+        for job_id, _ in running:
+            self.backend.cancel(job_id)
+        await asyncio.gather(*self._tasks, return_exceptions=True)
+        for job_id, _ in running:
+            live = self._live.get(job_id)
+            if live is not None and not live.deleted:
+                live.record.state = JobState.QUEUED
+                await self.store.update(live.record)
+        for waiter in self._sync_waiters:
+            waiter.cancel()
+
+    # -- admission ------------------------------------------------------------------------
+
+    def waiting(self) -> int:
+        """Jobs and ``/v1/plan`` calls waiting for a pool slot."""
+        return len(self._pending) + len(self._sync_waiters)
+
+    def retry_after_s(self) -> int:
+        """Seconds until a slot is likely free: the queue drained at the mean run time."""
+        estimate = self._mean_run_s * (self.waiting() + 1) / max(1, self.workers)
+        return max(1, min(60, math.ceil(estimate)))
+
+    def _admit(self) -> None:
+        if self.waiting() >= self.max_queue:
+            retry = self.retry_after_s()
+            raise ProblemError(
+                503,
+                "QUEUE_FULL",
+                "Queue full",
+                f"{self.waiting()} plans are waiting (limit {self.max_queue}); retry in {retry} s.",
+                headers={"Retry-After": str(retry)},
+            )
+
+    async def submit(
+        self,
+        request: dict[str, Any],
+        *,
+        parsed: Any = None,
+        idempotency_key: str | None = None,
+    ) -> tuple[JobRecord, bool]:
+        """Validate, admit and store a job before it may run; returns (job, created).
+
+        With an ``idempotency_key`` already used for the same request, the earlier job is
+        returned with ``created=False``; used for a different request → 422.
+        """
+        digest = request_digest(request)
+        if idempotency_key is not None:
+            earlier = await self._by_key(idempotency_key)
+            if earlier is not None:
+                return self._check_replay(earlier, digest), False
+        self._admit()
+        job_id = str(uuid.uuid4())
+        record = JobRecord(
+            id=job_id,
+            algorithm=str(request.get("algorithm", "")),
+            request=request,
+            request_hash=digest,
+            idempotency_key=idempotency_key,
+        )
+        task = self.codec.task(job_id, request, parsed)  # 422 if invalid or over a limit
+        stored, created = await self.store.create(record)
+        if not created:  # a concurrent request claimed the key first
+            return self._check_replay(stored, digest), False
+        self._live[job_id] = _Live(stored, task)
+        self._pending.append(job_id)
+        self._pump()
+        return stored, True
+
+    async def _by_key(self, key: str) -> JobRecord | None:
+        for live in self._live.values():
+            if live.record.idempotency_key == key:
+                return live.record
+        return await self.store.by_idempotency_key(key)
+
+    @staticmethod
+    def _check_replay(earlier: JobRecord, digest: str) -> JobRecord:
+        if earlier.request_hash != digest:
+            raise ProblemError(
+                422,
+                "VALIDATION_ERROR",
+                "Idempotency key reused",
+                "This Idempotency-Key was used for a different request body.",
+                errors=[
+                    field_error(
+                        "Idempotency-Key",
+                        f"already used by job {earlier.id} with a different body",
+                        "idempotency_key_reused",
+                    )
+                ],
+            )
+        return earlier
+
+    # -- /v1/plan shares the pool ---------------------------------------------------------
+
+    @contextlib.asynccontextmanager
+    async def slot(self) -> AsyncIterator[None]:
+        """Hold one pool slot for a synchronous plan (ahead of queued jobs, same limits)."""
+        if self._free > 0:
+            self._free -= 1
+        else:
+            self._admit()
+            waiter: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+            self._sync_waiters.append(waiter)
+            try:
+                await waiter
+            except asyncio.CancelledError:
+                if waiter.done() and not waiter.cancelled():
+                    self._release()  # the slot was handed over just as we gave up
+                else:
+                    with contextlib.suppress(ValueError):
+                        self._sync_waiters.remove(waiter)
+                raise
+        try:
+            yield
+        finally:
+            self._release()
+
+    # -- scheduling -----------------------------------------------------------------------
+
+    def _release(self) -> None:
+        self._free += 1
+        self._pump()
+
+    def _pump(self) -> None:
+        while self._free > 0 and not self._closing:
+            if self._sync_waiters:
+                waiter = self._sync_waiters.popleft()
+                if not waiter.done():
+                    self._free -= 1
+                    waiter.set_result(None)
+                continue
+            if not self._pending:
+                return
+            live = self._live.get(self._pending.popleft())
+            if live is None or live.deleted or live.record.state is not JobState.QUEUED:
+                continue
+            self._free -= 1
+            job_task = asyncio.create_task(self._run(live), name=f"job-{live.record.id}")
+            self._tasks.add(job_task)
+            self._running[live.record.id] = job_task
+            job_task.add_done_callback(self._tasks.discard)
+
+    async def _run(self, live: _Live) -> None:
+        record = live.record
+        requeued = False
+        started = time.monotonic()
+        try:
+            if live.task is None:
+                live.task = self.codec.task(record.id, record.request)
+            record.state = JobState.RUNNING
+            record.started_at = time.time()
+            record.attempts += 1
+            record.progress = None
+            await self._save(live)
+            self._publish_state(live)
+            if record.cancel_requested:  # cancelled while we were writing
+                await self._finish(live, JobState.CANCELLED, error=self._cancelled(record.id))
+                return
+            result = await self.backend.run(
+                live.task, on_progress=lambda p: self._on_progress(live, p)
+            )
+        except asyncio.CancelledError:
+            raise  # shutting down: the store still says running/queued, recovery re-runs it
+        except InvalidInput as exc:
+            problem = self.codec.problem(record.id, exc.code, str(exc))
+            await self._finish(live, JobState.FAILED, error=problem)
+        except ProblemError as exc:  # a stored request that no longer converts (recovery)
+            await self._finish(live, JobState.FAILED, error=exc.body(f"/v1/jobs/{record.id}"))
+        except Exception as exc:
+            if not isinstance(exc, WorkerLost):
+                log.exception("job %s failed unexpectedly", record.id)
+                detail = "The planner failed unexpectedly; see the service log."
+                problem = self.codec.problem(record.id, "INTERNAL", detail)
+                await self._finish(live, JobState.FAILED, error=problem)
+            else:
+                requeued = await self._worker_died(live)
+        else:
+            self._mean_run_s = 0.8 * self._mean_run_s + 0.2 * (time.monotonic() - started)
+            state, wire, failure = self.codec.outcome(record.id, record.request, result)
+            await self._finish(live, state, result=wire, error=failure)
+        finally:
+            self._running.pop(record.id, None)
+            if not self._closing:
+                if requeued:
+                    self._pending.appendleft(record.id)
+                self._release()
+
+    async def _worker_died(self, live: _Live) -> bool:
+        record = live.record
+        record.worker_deaths += 1
+        log.warning("worker died running job %s (death %d)", record.id, record.worker_deaths)
+        if record.cancel_requested:
+            await self._finish(live, JobState.CANCELLED, error=self._cancelled(record.id))
+            return False
+        if record.worker_deaths >= MAX_WORKER_DEATHS:
+            await self._finish(live, JobState.FAILED, error=self._worker_lost(record.id))
+            return False
+        record.state = JobState.QUEUED
+        record.progress = None
+        await self._save(live)
+        self._publish_state(live)
+        return not live.deleted
+
+    # -- progress and events --------------------------------------------------------------
+
+    def _on_progress(self, live: _Live, progress: Progress) -> None:
+        if live.record.state is not JobState.RUNNING:
+            return
+        live.record.progress = {
+            "iteration": progress.iteration,
+            "best_length": _finite(progress.best_length),
+            "elapsed_ms": progress.elapsed_ms,
+        }
+        event = JobEvent("progress", progress=live.record.progress)
+        for queue in live.subscribers:
+            queue.put_nowait(event)
+
+    def _publish_state(self, live: _Live) -> None:
+        event = JobEvent("state", job=dataclasses.replace(live.record))
+        for queue in live.subscribers:
+            queue.put_nowait(event)
+
+    def subscribe(self, job_id: str) -> tuple[JobRecord, asyncio.Queue[JobEvent]] | None:
+        """A live job's snapshot and a queue of its next events; None if it is not live.
+
+        Snapshot and subscription are taken in one step on the loop, so no event is missed.
+        """
+        live = self._live.get(job_id)
+        if live is None:
+            return None
+        queue: asyncio.Queue[JobEvent] = asyncio.Queue()
+        live.subscribers.append(queue)
+        return dataclasses.replace(live.record), queue
+
+    def unsubscribe(self, job_id: str, queue: asyncio.Queue[JobEvent]) -> None:
+        live = self._live.get(job_id)
+        if live is not None and queue in live.subscribers:
+            live.subscribers.remove(queue)
+
+    # -- finishing ------------------------------------------------------------------------
+
+    def _cancelled(self, job_id: str) -> dict[str, Any]:
+        return self.codec.problem(job_id, "CANCELLED", "The job was cancelled.")
+
+    def _worker_lost(self, job_id: str) -> dict[str, Any]:
+        return self.codec.problem(
+            job_id,
+            "WORKER_LOST",
+            f"The worker process running this job died {MAX_WORKER_DEATHS} times.",
+        )
+
+    async def _save(self, live: _Live) -> None:
+        if not live.deleted and not await self.store.update(live.record):
+            live.deleted = True  # deleted underneath us
+
+    async def _finish(
+        self,
+        live: _Live,
+        state: JobState,
+        *,
+        result: dict[str, Any] | None = None,
+        error: dict[str, Any] | None = None,
+    ) -> None:
+        record = live.record
+        now = time.time()
+        record.state = state
+        record.finished_at = now
+        record.expires_at = now + self.job_ttl_s
+        record.result, record.error = result, error
+        await self._save(live)  # stored before it leaves memory: GET never sees a gap
+        if self._live.get(record.id) is live:
+            del self._live[record.id]
+        self._publish_state(live)
+        live.subscribers.clear()
+
+    # -- queries and commands -------------------------------------------------------------
+
+    async def get(self, job_id: str) -> JobRecord | None:
+        live = self._live.get(job_id)
+        if live is not None:
+            return live.record
+        return await self.store.get(job_id)
+
+    async def page(
+        self, *, limit: int, cursor: str | None = None, state: JobState | None = None
+    ) -> Page:
+        page = await self.store.page(limit=limit, cursor=cursor, state=state)
+        fresh = [self._live[r.id].record if r.id in self._live else r for r in page.items]
+        return Page(fresh, page.next_cursor)
+
+    async def cancel(self, job_id: str) -> JobRecord | None:
+        """Best-effort, idempotent: queued → cancelled now; running → the stop flag is set."""
+        live = self._live.get(job_id)
+        if live is None:
+            return await self.store.get(job_id)
+        record = live.record
+        if record.cancel_requested:
+            return record
+        record.cancel_requested = True
+        if record.state is JobState.QUEUED:
+            with contextlib.suppress(ValueError):
+                self._pending.remove(job_id)
+            await self._finish(live, JobState.CANCELLED, error=self._cancelled(record.id))
+        else:
+            self.backend.cancel(job_id)
+            await self._save(live)
+        return record
+
+    async def delete(self, job_id: str) -> bool:
+        """Cancel if live, then forget the job."""
+        live = self._live.pop(job_id, None)
+        if live is not None:
+            live.deleted = True
+            live.record.cancel_requested = True
+            if live.record.state is JobState.RUNNING:
+                self.backend.cancel(job_id)
+            else:
+                with contextlib.suppress(ValueError):
+                    self._pending.remove(job_id)
+            live.record.state = JobState.CANCELLED
+            self._publish_state(live)
+            live.subscribers.clear()
+        deleted = await self.store.delete(job_id)
+        return deleted or live is not None
+
+    async def _sweep(self) -> None:
+        interval = min(60.0, max(0.5, self.job_ttl_s / 4))
+        while True:
+            await asyncio.sleep(interval)
+            try:
+                purged = await self.store.purge_expired(time.time())
+            except Exception:  # the sweeper must outlive a transient store error
+                log.exception("purging expired jobs failed")
+                continue
+            if purged:
+                log.info("purged %d expired jobs", purged)
+
+
+class WireCodec:
+    """The real conversions: ``service.convert`` with the job time cap, ``service.errors``."""
+
+    def __init__(self, settings: Settings) -> None:
+        self.settings = settings
+
+    def task(self, job_id: str, request: dict[str, Any], parsed: Any = None) -> Task:
+        if parsed is None:
+            try:
+                parsed = parse_request(request)
+            except ValidationError as exc:
+                raise from_validation_errors(exc.errors()) from None
+        return to_task(
+            parsed, self.settings, time_cap_s=self.settings.max_job_time_s, task_id=job_id
+        )
+
+    def outcome(
+        self, job_id: str, request: dict[str, Any], result: PlanResult
+    ) -> tuple[JobState, dict[str, Any] | None, dict[str, Any] | None]:
+        wire = result_to_wire(result, include_field=bool(request.get("include_field")))
+        if result.status is Status.SOLVED and result.path is not None:
+            return JobState.SUCCEEDED, wire, None
+        if result.status is Status.CANCELLED:  # keeps whatever history it had
+            return JobState.CANCELLED, wire, self.problem(job_id, "CANCELLED", result.message)
+        problem = from_status(result.status, result.message, extra=failure_members(wire))
+        return JobState.FAILED, None, problem.body(f"/v1/jobs/{job_id}")
+
+    def problem(self, job_id: str, code: str, detail: str) -> dict[str, Any]:
+        instance = f"/v1/jobs/{job_id}"
+        if code == "CANCELLED":
+            return from_status(Status.CANCELLED, detail or "The job was cancelled.").body(instance)
+        if code in INVALID_INPUT_TITLES:
+            return from_invalid_input(InvalidInput(detail, code=code)).body(instance)
+        status, title = JOB_PROBLEMS.get(code, (500, "Internal server error"))
+        return ProblemError(status, code, title, detail).body(instance)
+
+
+JOB_PROBLEMS: dict[str, tuple[int, str]] = {
+    "WORKER_LOST": (500, "Worker lost"),
+    "INTERNAL": (500, "Internal server error"),
+}
+
+
+async def start_jobs(app: FastAPI, stack: contextlib.AsyncExitStack) -> JobManager:
+    """Lifespan step (after the backend started): open the store, start the manager, recover.
+
+    Everything lands on ``app.state`` (``job_store``, ``jobs``) with a readiness check, and
+    closes through ``stack`` before the backend does.
+    """
+    settings: Settings = app.state.settings
+    store = SqliteJobStore(settings.db)
+    await store.open()
+    stack.push_async_callback(store.close)
+    manager = JobManager(
+        store,
+        app.state.backend,
+        WireCodec(settings),
+        workers=settings.workers,
+        max_queue=settings.max_queue,
+        job_ttl_s=settings.job_ttl_s,
+    )
+    await manager.start()
+    stack.push_async_callback(manager.close)
+    app.state.job_store = store
+    app.state.jobs = manager
+    app.state.ready_checks["store"] = store.ping
+    return manager

@@ -1,0 +1,272 @@
+"""Planning jobs: submit, inspect, list, cancel, forget, and follow them as Server-Sent Events."""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import AsyncIterator
+from datetime import UTC, datetime
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, Header, Path, Query, Request
+from fastapi.sse import EventSourceResponse, ServerSentEvent
+from starlette.responses import Response
+
+from schemas.jobs import Job, JobPage, JobStateName
+from schemas.problems import ProblemDetails
+from schemas.requests import PlanRequest
+from service.errors import PROBLEM_JSON, ProblemError
+from service.jobs import JobManager
+from service.store import JobRecord, JobState
+
+router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
+
+JobId = Annotated[str, Path(max_length=64, description="Job id from POST /v1/jobs.")]
+IdempotencyKey = Annotated[
+    str | None,
+    Header(
+        min_length=1,
+        max_length=255,
+        description="Client-chosen key: a replay with the same body returns the same job; "
+        "the same key with a different body is 422.",
+    ),
+]
+_PROBLEM = {"model": ProblemDetails, "content": {PROBLEM_JSON: {}}}
+
+
+def jobs_manager(request: Request) -> JobManager:
+    manager: JobManager = request.app.state.jobs
+    return manager
+
+
+Manager = Annotated[JobManager, Depends(jobs_manager)]
+
+
+def not_found(job_id: str) -> ProblemError:
+    return ProblemError(
+        404, "NOT_FOUND", "Job not found", f"No job {job_id!r}: unknown, deleted or expired."
+    )
+
+
+async def existing_job(job_id: JobId, manager: Manager) -> JobRecord:
+    record = await manager.get(job_id)
+    if record is None:
+        raise not_found(job_id)
+    return record
+
+
+# -- wire rendering (stored JSON goes out as is: no re-validation of large results) ----------
+
+
+def _time(value: float | None) -> str | None:
+    return None if value is None else datetime.fromtimestamp(value, UTC).isoformat()
+
+
+def summary(record: JobRecord) -> dict[str, Any]:
+    return {
+        "id": record.id,
+        "state": record.state.value,
+        "algorithm": record.algorithm,
+        "created_at": _time(record.created_at),
+        "started_at": _time(record.started_at),
+        "finished_at": _time(record.finished_at),
+        "expires_at": _time(record.expires_at),
+        "attempts": record.attempts,
+        "cancel_requested": record.cancel_requested,
+        "progress": record.progress,
+        "error": record.error,
+    }
+
+
+def job_body(record: JobRecord) -> dict[str, Any]:
+    return {**summary(record), "result": record.result}
+
+
+def _json(value: Any) -> str:
+    return json.dumps(value, separators=(",", ":"), allow_nan=False)
+
+
+def job_response(record: JobRecord, status: int = 200, **headers: str) -> Response:
+    return Response(
+        _json(job_body(record)), status_code=status, headers=headers, media_type="application/json"
+    )
+
+
+# -- routes -----------------------------------------------------------------------------------
+
+
+@router.post(
+    "",
+    status_code=202,
+    response_model=Job,
+    summary="Submit a planning job",
+    responses={
+        202: {"description": "Accepted; the job is stored and queued.", "model": Job},
+        422: _PROBLEM,
+        503: {**_PROBLEM, "description": "QUEUE_FULL: retry after the Retry-After seconds."},
+    },
+)
+async def submit_job(
+    body: PlanRequest, manager: Manager, idempotency_key: IdempotencyKey = None
+) -> Response:
+    """Store a plan request as a job and queue it; 202 with the job and its Location."""
+    record, created = await manager.submit(
+        body.model_dump(mode="json"), parsed=body, idempotency_key=idempotency_key
+    )
+    headers = {"Location": f"/v1/jobs/{record.id}"}
+    if not created:
+        headers["Idempotent-Replayed"] = "true"
+    return job_response(record, 202, **headers)
+
+
+@router.get(
+    "",
+    response_model=JobPage,
+    summary="List jobs, newest first",
+    responses={422: _PROBLEM},
+)
+async def list_jobs(
+    manager: Manager,
+    limit: Annotated[int, Query(ge=1, le=500, description="Jobs per page.")] = 50,
+    cursor: Annotated[
+        str | None, Query(pattern=r"^\d{1,19}$", description="next_cursor of the last page.")
+    ] = None,
+    state: Annotated[JobStateName | None, Query(description="Only jobs in this state.")] = None,
+) -> Response:
+    """One page of jobs (without results), newest first; follow ``next_cursor`` for more."""
+    page = await manager.page(
+        limit=limit, cursor=cursor, state=None if state is None else JobState(state)
+    )
+    body = {"items": [summary(r) for r in page.items], "next_cursor": page.next_cursor}
+    return Response(_json(body), media_type="application/json")
+
+
+@router.get(
+    "/{job_id}",
+    response_model=Job,
+    summary="Get a job",
+    responses={404: _PROBLEM},
+)
+async def get_job(record: Annotated[JobRecord, Depends(existing_job)]) -> Response:
+    """The job's state, latest progress, and its result or error; 404 once expired."""
+    return job_response(record)
+
+
+@router.post(
+    "/{job_id}/cancel",
+    response_model=Job,
+    summary="Cancel a job (idempotent)",
+    responses={404: _PROBLEM},
+)
+async def cancel_job(job_id: JobId, manager: Manager) -> Response:
+    """Best-effort cancel: a queued job ends now, a running one at its planner's next check."""
+    record = await manager.cancel(job_id)
+    if record is None:
+        raise not_found(job_id)
+    return job_response(record)
+
+
+@router.delete(
+    "/{job_id}",
+    status_code=204,
+    summary="Forget a job",
+    responses={404: _PROBLEM},
+)
+async def delete_job(job_id: JobId, manager: Manager) -> Response:
+    """Cancel the job if it is still live, then forget it (404 from then on)."""
+    if not await manager.delete(job_id):
+        raise not_found(job_id)
+    return Response(status_code=204)
+
+
+@router.get(
+    "/{job_id}/events",
+    response_class=EventSourceResponse,
+    summary="Follow a job as Server-Sent Events",
+    responses={404: _PROBLEM},
+)
+async def job_events(
+    job_id: JobId, manager: Manager, known: Annotated[JobRecord, Depends(existing_job)]
+) -> AsyncIterator[ServerSentEvent]:
+    """Events: ``state`` (the job, on every change; the current one first), ``progress``
+    (iteration, best length so far, elapsed ms; one per iteration), then ``result`` and/or
+    ``error``; then the stream closes."""
+    subscription = manager.subscribe(job_id)
+    if subscription is None:  # already finished (or gone): tell the end and close
+        record = await manager.get(job_id)
+        if record is not None:
+            yield _state(record)
+            for final in _final(record):
+                yield final
+        return
+    snapshot, queue = subscription
+    try:
+        yield _state(snapshot)
+        last = 0
+        if snapshot.state is JobState.RUNNING and snapshot.progress is not None:
+            last = int(snapshot.progress["iteration"])
+            yield _event("progress", snapshot.progress)
+        while True:
+            change = await queue.get()
+            if change.kind == "progress" and change.progress is not None:
+                iteration = int(change.progress["iteration"])
+                if iteration > last:
+                    last = iteration
+                    yield _event("progress", change.progress)
+                continue
+            record = change.job
+            if record is None:
+                continue
+            if record.state.terminal:
+                for progress in _unreported(record, last):
+                    yield _event("progress", progress)
+                yield _state(record)
+                for final in _final(record):
+                    yield final
+                return
+            if record.state is JobState.QUEUED:  # retried after a worker died: starts over
+                last = 0
+            yield _state(record)
+    finally:
+        manager.unsubscribe(job_id, queue)
+
+
+def _event(kind: str, data: Any) -> ServerSentEvent:
+    return ServerSentEvent(event=kind, raw_data=_json(data))
+
+
+def _state(record: JobRecord) -> ServerSentEvent:
+    return _event("state", summary(record))
+
+
+def _final(record: JobRecord) -> list[ServerSentEvent]:
+    events = []
+    if record.result is not None:
+        events.append(_event("result", record.result))
+    if record.error is not None:
+        events.append(_event("error", record.error))
+    return events
+
+
+def _unreported(record: JobRecord, last: int) -> list[dict[str, Any]]:
+    """Progress of iterations the live stream did not carry, from the stored convergence.
+
+    Workers batch progress messages and the result may overtake the last of them, so the
+    stream is completed from the result's authoritative history (one row per iteration).
+    """
+    history = (record.result or {}).get("convergence") or {}
+    iterations = history.get("iteration") or []
+    best = history.get("best_length") or []
+    elapsed = history.get("elapsed_ms") or []
+    rows = []
+    for i, iteration in enumerate(iterations):
+        if iteration > last and i < len(best) and i < len(elapsed):
+            length = best[i]
+            rows.append(
+                {
+                    "iteration": iteration,
+                    "best_length": length if length is None or math.isfinite(length) else None,
+                    "elapsed_ms": elapsed[i] or 0.0,
+                }
+            )
+    return rows

@@ -1,0 +1,114 @@
+"""The job store seam: one record per job, the source of truth for every job's state.
+
+The job manager keeps the records of live jobs in memory (with their per-iteration progress)
+and writes them through on every state change; finished jobs are read back from the store.
+Implementations: ``sqlite`` (embedded default); a Redis store for several replicas is a later
+issue and must keep the same semantics (atomic idempotency-key claim, newest-first paging).
+"""
+
+from __future__ import annotations
+
+import time
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Any
+
+
+class JobState(StrEnum):
+    QUEUED = "queued"
+    RUNNING = "running"
+    SUCCEEDED = "succeeded"
+    FAILED = "failed"
+    CANCELLED = "cancelled"
+
+    @property
+    def terminal(self) -> bool:
+        return self in TERMINAL
+
+
+TERMINAL = frozenset({JobState.SUCCEEDED, JobState.FAILED, JobState.CANCELLED})
+
+
+@dataclass
+class JobRecord:
+    """A job as stored. Times are Unix seconds; JSON members are already wire dicts."""
+
+    id: str
+    algorithm: str
+    request: dict[str, Any]  # the validated request, JSON-ready (re-run on recovery)
+    request_hash: str  # canonical-JSON digest, compared on Idempotency-Key replays
+    idempotency_key: str | None = None
+    state: JobState = JobState.QUEUED
+    created_at: float = field(default_factory=time.time)
+    started_at: float | None = None
+    finished_at: float | None = None
+    expires_at: float | None = None
+    attempts: int = 0  # times the job was handed to a worker
+    worker_deaths: int = 0  # times the process running it died (WORKER_LOST at 2)
+    cancel_requested: bool = False
+    progress: dict[str, Any] | None = None  # {iteration, best_length, elapsed_ms}
+    result: dict[str, Any] | None = None
+    error: dict[str, Any] | None = None
+    seq: int = 0  # store-assigned insertion order (newest-first paging)
+
+    def expired(self, now: float) -> bool:
+        return self.expires_at is not None and self.expires_at <= now
+
+
+@dataclass(frozen=True)
+class Page:
+    items: list[JobRecord]
+    next_cursor: str | None
+
+
+class JobStore(ABC):
+    """Async interface; implementations must not block the event loop for long."""
+
+    @abstractmethod
+    async def open(self) -> None: ...
+
+    @abstractmethod
+    async def close(self) -> None: ...
+
+    @abstractmethod
+    async def ping(self) -> bool:
+        """True when the store answers (for ``/readyz``)."""
+
+    @abstractmethod
+    async def create(self, job: JobRecord) -> tuple[JobRecord, bool]:
+        """Insert ``job``; if its idempotency key is held by an unexpired job, return that
+        job and False (atomically: two concurrent creates with one key make one job)."""
+
+    @abstractmethod
+    async def get(self, job_id: str) -> JobRecord | None:
+        """The job, or None if unknown or expired."""
+
+    @abstractmethod
+    async def by_idempotency_key(self, key: str) -> JobRecord | None:
+        """The unexpired job created with this Idempotency-Key, if any."""
+
+    @abstractmethod
+    async def update(self, job: JobRecord) -> bool:
+        """Write every mutable field of ``job``; False if it no longer exists (deleted)."""
+
+    @abstractmethod
+    async def delete(self, job_id: str) -> bool: ...
+
+    @abstractmethod
+    async def page(
+        self, *, limit: int, cursor: str | None = None, state: JobState | None = None
+    ) -> Page:
+        """Jobs newest first; ``cursor`` is the previous page's ``next_cursor``."""
+
+    @abstractmethod
+    async def recover(self) -> list[JobRecord]:
+        """Jobs left queued or running by a previous process, oldest first.
+
+        Running ones are set back to queued with one more ``worker_deaths`` (the process that
+        ran them died), in one transaction.
+        """
+
+    @abstractmethod
+    async def purge_expired(self, now: float) -> int:
+        """Delete finished jobs whose ``expires_at`` has passed; returns how many."""

@@ -1,0 +1,278 @@
+"""SQLite job store (standard library): one file, WAL journal, jobs survive a restart.
+
+Strategy: one connection owned by one dedicated thread; every call is a short transaction
+submitted to that thread, so the event loop never waits on the disk and writes are serialised
+without locks of our own. ``synchronous=NORMAL`` in WAL mode makes a commit durable against a
+crash or SIGKILL of the service (the WAL is written before the commit returns); only an OS
+crash or power cut can lose the last transactions. ``PLANNER_DB_SYNCHRONOUS=FULL`` (the
+``synchronous`` argument) trades write latency for that last guarantee.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import json
+import sqlite3
+import time
+from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+from typing import Any, TypeVar
+
+from service.store.base import TERMINAL, JobRecord, JobState, JobStore, Page
+
+T = TypeVar("T")
+
+_SCHEMA = """
+CREATE TABLE IF NOT EXISTS jobs (
+    seq INTEGER PRIMARY KEY AUTOINCREMENT,
+    id TEXT NOT NULL UNIQUE,
+    algorithm TEXT NOT NULL,
+    request TEXT NOT NULL,
+    request_hash TEXT NOT NULL,
+    idempotency_key TEXT UNIQUE,
+    state TEXT NOT NULL,
+    created_at REAL NOT NULL,
+    started_at REAL,
+    finished_at REAL,
+    expires_at REAL,
+    attempts INTEGER NOT NULL DEFAULT 0,
+    worker_deaths INTEGER NOT NULL DEFAULT 0,
+    cancel_requested INTEGER NOT NULL DEFAULT 0,
+    progress TEXT,
+    result TEXT,
+    error TEXT
+);
+CREATE INDEX IF NOT EXISTS jobs_unfinished ON jobs (state) WHERE state IN ('queued', 'running');
+CREATE INDEX IF NOT EXISTS jobs_expiry ON jobs (expires_at) WHERE expires_at IS NOT NULL;
+"""
+
+_COLUMNS = (
+    "seq, id, algorithm, request, request_hash, idempotency_key, state, created_at, started_at, "
+    "finished_at, expires_at, attempts, worker_deaths, cancel_requested, progress, result, error"
+)
+_LIVE = "(expires_at IS NULL OR expires_at > ?)"
+
+
+def _dumps(value: dict[str, Any] | None) -> str | None:
+    return None if value is None else json.dumps(value, separators=(",", ":"))
+
+
+def _loads(text: str | None) -> dict[str, Any] | None:
+    return None if text is None else dict(json.loads(text))
+
+
+def _record(row: tuple[Any, ...]) -> JobRecord:
+    return JobRecord(
+        seq=row[0],
+        id=row[1],
+        algorithm=row[2],
+        request=json.loads(row[3]),
+        request_hash=row[4],
+        idempotency_key=row[5],
+        state=JobState(row[6]),
+        created_at=row[7],
+        started_at=row[8],
+        finished_at=row[9],
+        expires_at=row[10],
+        attempts=row[11],
+        worker_deaths=row[12],
+        cancel_requested=bool(row[13]),
+        progress=_loads(row[14]),
+        result=_loads(row[15]),
+        error=_loads(row[16]),
+    )
+
+
+class SqliteJobStore(JobStore):
+    def __init__(self, path: str | Path, *, synchronous: str = "NORMAL") -> None:
+        self.path = Path(path)
+        self.synchronous = synchronous
+        self._thread: ThreadPoolExecutor | None = None
+        self._db: sqlite3.Connection | None = None
+
+    # -- plumbing -------------------------------------------------------------------------
+
+    async def _call(self, fn: Callable[[sqlite3.Connection], T]) -> T:
+        if self._thread is None or self._db is None:
+            raise RuntimeError("job store is not open")
+        db = self._db
+        return await asyncio.get_running_loop().run_in_executor(self._thread, fn, db)
+
+    def _connect(self) -> sqlite3.Connection:
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
+        db.execute("PRAGMA journal_mode=WAL")
+        db.execute(f"PRAGMA synchronous={self.synchronous}")
+        db.execute("PRAGMA busy_timeout=5000")
+        db.executescript(_SCHEMA)
+        return db
+
+    async def open(self) -> None:
+        self._thread = ThreadPoolExecutor(max_workers=1, thread_name_prefix="jobstore")
+        loop = asyncio.get_running_loop()
+        self._db = await loop.run_in_executor(self._thread, self._connect)
+
+    async def close(self) -> None:
+        if self._db is not None and self._thread is not None:
+            db, self._db = self._db, None
+            await asyncio.get_running_loop().run_in_executor(self._thread, db.close)
+        if self._thread is not None:
+            self._thread.shutdown(wait=True)
+            self._thread = None
+
+    # -- operations -----------------------------------------------------------------------
+
+    async def ping(self) -> bool:
+        try:
+            return await self._call(lambda db: db.execute("SELECT 1").fetchone() == (1,))
+        except (sqlite3.Error, RuntimeError):
+            return False
+
+    async def create(self, job: JobRecord) -> tuple[JobRecord, bool]:
+        now = time.time()
+
+        def insert(db: sqlite3.Connection) -> tuple[JobRecord, bool]:
+            if job.idempotency_key is not None:  # an expired holder gives its key up
+                db.execute(
+                    "DELETE FROM jobs WHERE idempotency_key = ? AND expires_at <= ?",
+                    (job.idempotency_key, now),
+                )
+            try:
+                cur = db.execute(
+                    f"INSERT INTO jobs ({_COLUMNS.removeprefix('seq, ')}) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    (
+                        job.id,
+                        job.algorithm,
+                        json.dumps(job.request, separators=(",", ":")),
+                        job.request_hash,
+                        job.idempotency_key,
+                        job.state.value,
+                        job.created_at,
+                        job.started_at,
+                        job.finished_at,
+                        job.expires_at,
+                        job.attempts,
+                        job.worker_deaths,
+                        int(job.cancel_requested),
+                        _dumps(job.progress),
+                        _dumps(job.result),
+                        _dumps(job.error),
+                    ),
+                )
+            except sqlite3.IntegrityError:
+                row = db.execute(
+                    f"SELECT {_COLUMNS} FROM jobs WHERE idempotency_key = ?",
+                    (job.idempotency_key,),
+                ).fetchone()
+                if row is None:  # the id collided, not the key: never silently drop a job
+                    raise
+                return _record(row), False
+            job.seq = int(cur.lastrowid or 0)
+            return job, True
+
+        return await self._call(insert)
+
+    async def get(self, job_id: str) -> JobRecord | None:
+        now = time.time()
+
+        def select(db: sqlite3.Connection) -> JobRecord | None:
+            row = db.execute(
+                f"SELECT {_COLUMNS} FROM jobs WHERE id = ? AND {_LIVE}", (job_id, now)
+            ).fetchone()
+            return None if row is None else _record(row)
+
+        return await self._call(select)
+
+    async def by_idempotency_key(self, key: str) -> JobRecord | None:
+        now = time.time()
+
+        def select(db: sqlite3.Connection) -> JobRecord | None:
+            row = db.execute(
+                f"SELECT {_COLUMNS} FROM jobs WHERE idempotency_key = ? AND {_LIVE}", (key, now)
+            ).fetchone()
+            return None if row is None else _record(row)
+
+        return await self._call(select)
+
+    async def update(self, job: JobRecord) -> bool:
+        values = (
+            job.state.value,
+            job.started_at,
+            job.finished_at,
+            job.expires_at,
+            job.attempts,
+            job.worker_deaths,
+            int(job.cancel_requested),
+            _dumps(job.progress),
+            _dumps(job.result),
+            _dumps(job.error),
+            job.id,
+        )
+
+        def write(db: sqlite3.Connection) -> bool:
+            cur = db.execute(
+                "UPDATE jobs SET state = ?, started_at = ?, finished_at = ?, expires_at = ?, "
+                "attempts = ?, worker_deaths = ?, cancel_requested = ?, progress = ?, "
+                "result = ?, error = ? WHERE id = ?",
+                values,
+            )
+            return cur.rowcount == 1
+
+        return await self._call(write)
+
+    async def delete(self, job_id: str) -> bool:
+        return await self._call(
+            lambda db: db.execute("DELETE FROM jobs WHERE id = ?", (job_id,)).rowcount == 1
+        )
+
+    async def page(
+        self, *, limit: int, cursor: str | None = None, state: JobState | None = None
+    ) -> Page:
+        clauses: list[str] = [_LIVE]
+        args: list[Any] = [time.time()]
+        if cursor is not None:
+            clauses.append("seq < ?")
+            args.append(int(cursor))
+        if state is not None:
+            clauses.append("state = ?")
+            args.append(state.value)
+
+        def select(db: sqlite3.Connection) -> Page:
+            rows = db.execute(
+                f"SELECT {_COLUMNS} FROM jobs WHERE {' AND '.join(clauses)} "
+                "ORDER BY seq DESC LIMIT ?",
+                (*args, limit + 1),
+            ).fetchall()
+            items = [_record(r) for r in rows[:limit]]
+            more = len(rows) > limit
+            return Page(items, str(items[-1].seq) if more and items else None)
+
+        return await self._call(select)
+
+    async def recover(self) -> list[JobRecord]:
+        def requeue(db: sqlite3.Connection) -> list[JobRecord]:
+            with db:  # one transaction: every interrupted run is counted exactly once
+                db.execute("BEGIN IMMEDIATE")
+                db.execute(
+                    "UPDATE jobs SET state = 'queued', worker_deaths = worker_deaths + 1 "
+                    "WHERE state = 'running'"
+                )
+                rows = db.execute(
+                    f"SELECT {_COLUMNS} FROM jobs WHERE state = 'queued' ORDER BY seq"
+                ).fetchall()
+            return [_record(r) for r in rows]
+
+        return await self._call(requeue)
+
+    async def purge_expired(self, now: float) -> int:
+        finished = ", ".join(f"'{s.value}'" for s in sorted(TERMINAL))
+
+        def purge(db: sqlite3.Connection) -> int:
+            cur = db.execute(
+                f"DELETE FROM jobs WHERE expires_at <= ? AND state IN ({finished})", (now,)
+            )
+            return cur.rowcount
+
+        return await self._call(purge)
