@@ -19,7 +19,8 @@ from service import errors
 from service.backends.local import LocalBackend
 from service.errors import PROBLEM_JSON
 from service.middleware import BodyLimit, CatchAll
-from service.routes import algorithms, health, plan
+from service.jobs import start_jobs
+from service.routes import algorithms, health, jobs, plan
 from service.settings import Settings
 
 log = logging.getLogger("service")
@@ -45,9 +46,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             await backend.start()
             app.state.backend = backend
             app.state.ready_checks["pool"] = backend.healthy
-            # -- job store + job manager (issue 6) go here: build them on app.state, register
-            # -- their readiness check, and push their close onto `stack` (closed before the
-            # -- backend, in reverse order).
+            await start_jobs(app, stack)  # job store + manager on app.state (issue 6)
             log.info("planning pool ready: %d workers", settings.workers)
             yield
 
@@ -63,7 +62,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(plan.router)
     app.include_router(algorithms.router)
     app.include_router(health.router)
-    # -- jobs router (issue 6): app.include_router(jobs.router)
+    app.include_router(jobs.router)
     app.add_middleware(BodyLimit, max_body_bytes=settings.max_body_bytes)
     app.add_middleware(CatchAll)  # added last = outermost
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
