@@ -18,8 +18,8 @@ from fastapi.openapi.utils import get_openapi
 from service import errors
 from service.backends.local import LocalBackend
 from service.errors import PROBLEM_JSON
-from service.middleware import BodyLimit, CatchAll
 from service.jobs import start_jobs
+from service.middleware import BodyLimit, CatchAll
 from service.routes import algorithms, health, jobs, plan
 from service.settings import Settings
 
