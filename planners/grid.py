@@ -96,8 +96,9 @@ class GridEnv:
         bad = (arr != 0) & (arr != 1)
         if bad.any():
             r, c = (int(v) for v in np.argwhere(bad)[0])
+            value = arr[r, c].item()  # a Python scalar, so the message reads 2, not np.int64(2)
             raise InvalidInput(
-                f"Cell ({r}, {c}) has value {arr[r, c]!r}; expected 0 (free) or 1 (blocked).",
+                f"Cell ({r}, {c}) has value {value!r}; expected 0 (free) or 1 (blocked).",
                 field=f"map.cells.{r}",
             )
         return GridEnv(arr.astype(bool), float(resolution), _xy(origin))
@@ -147,11 +148,13 @@ class GridEnv:
     def components(self, motion: Motion) -> np.ndarray:
         """Labels of the free space's connected components (0 = blocked).
 
-        Strategy: without corner cutting every diagonal step has a free orthogonal detour, so
-        8-connectivity without corner cutting has exactly the 4-connected components.
+        Strategy: every motion has exactly the 4-connected components. Without corner cutting a
+        diagonal step needs both orthogonal cells free; with it, one (the line-of-sight rule
+        forbids passing between two blocked cells that touch at a corner); either way the step
+        has a free orthogonal detour.
         """
-        eight = motion.connectivity == 8 and motion.allow_corner_cutting
-        structure = np.ones((3, 3), bool) if eight else ndimage.generate_binary_structure(2, 1)
+        del motion  # the same components for every motion (see above)
+        structure = ndimage.generate_binary_structure(2, 1)
         labels, _ = ndimage.label(~self.blocked, structure=structure)
         return np.asarray(labels)
 

@@ -84,7 +84,7 @@ def _expand(
     blocked: np.ndarray,  # bool (H, W), unpadded, for Theta*'s line of sight
     moves: np.ndarray,  # int64 (K, 5): offset, side a, side b, drow, dcol
     costs: np.ndarray,  # float64 (K,)
-    conf: np.ndarray,  # int64: padded width, goal, heuristic kind, theta
+    conf: np.ndarray,  # int64: padded width, goal, heuristic kind, theta, max pinched sides
     weight: float,
     g: np.ndarray,  # float64 padded
     parent: np.ndarray,  # int32 padded
@@ -97,6 +97,7 @@ def _expand(
     goal = conf[1]
     hkind = conf[2]
     theta = conf[3] != 0
+    max_pinched = conf[4]
     goal_r = goal // width
     goal_c = goal - goal_r * width
     nmoves = moves.shape[0]
@@ -161,8 +162,9 @@ def _expand(
             seen = cell[nb]
             if seen == BLOCKED or seen == CLOSED:
                 continue
-            if cell[node + moves[k, 1]] == BLOCKED or cell[node + moves[k, 2]] == BLOCKED:
-                continue  # corner cutting
+            pinched = (cell[node + moves[k, 1]] == BLOCKED) + (cell[node + moves[k, 2]] == BLOCKED)
+            if pinched > max_pinched:
+                continue  # a diagonal past blocked orthogonal cells (see _move_table)
             nr = r + moves[k, 3]
             nc = c + moves[k, 4]
             cand = g_node + costs[k]
@@ -218,14 +220,18 @@ def _trace(parent: np.ndarray, start: int, goal: int, width: int) -> np.ndarray:
 
 
 def _move_table(motion: Motion, width: int) -> tuple[np.ndarray, np.ndarray]:
-    """Flat offsets of every move and of the two orthogonal cells a diagonal passes."""
+    """Flat offsets of every move and of the two orthogonal cells a diagonal passes.
+
+    A diagonal may pass no blocked orthogonal cell, or one when corner cutting is allowed:
+    never two, as the line-of-sight rule forbids passing between cells touching at a corner.
+    An orthogonal move lists its own target twice (already known free).
+    """
     offsets = motion_offsets(motion)
     dr, dc = offsets[:, 0], offsets[:, 1]
     step = dr * width + dc
     diagonal = (dr != 0) & (dc != 0)
-    guarded = diagonal & (not motion.allow_corner_cutting)
-    side_a = np.where(guarded, dr * width, step)
-    side_b = np.where(guarded, dc, step)
+    side_a = np.where(diagonal, dr * width, step)
+    side_b = np.where(diagonal, dc, step)
     moves = np.column_stack([step, side_a, side_b, dr, dc]).astype(np.int64)
     costs = np.where(diagonal, _SQRT2, 1.0)
     return moves, costs
@@ -257,7 +263,8 @@ def grid_search(
     s = (start[0] + 1) * width + start[1] + 1
     t = (goal[0] + 1) * width + goal[1] + 1
     moves, costs = _move_table(motion, width)
-    conf = np.array([width, t, heuristic, int(theta)], dtype=np.int64)
+    max_pinched = 1 if motion.allow_corner_cutting else 0
+    conf = np.array([width, t, heuristic, int(theta), max_pinched], dtype=np.int64)
     g = np.empty(n)  # read only where cell is OPEN or CLOSED
     parent = np.empty(n, dtype=np.int32)
     capacity = min(n + 16, 1 << 14)
