@@ -3,7 +3,8 @@
 ``initialize`` is the pool initializer: it keeps the process-wide progress queue and cancel-flag
 array handed in through ``initargs`` and warms numba (``planners.runner.warm_up``) so that no
 request pays for compilation. ``execute`` builds the task's ``Budget`` (cooperative deadline, the
-stop flag of the task's slot, a throttled progress callback) and calls ``planners.runner.run``.
+stop flag of the task's slot, a progress callback that sends every iteration's report in
+batches) and calls ``planners.runner.run``.
 
 Cancel flags are one shared byte array (``multiprocessing.Array``, no lock): the backend gives
 every submitted task a free slot index, a cancel sets that byte to 1, and the budget reads it
@@ -22,7 +23,7 @@ from typing import Any
 from planners.problem import Budget, PlanResult, Problem, Progress
 from planners.runner import run, warm_up
 
-PROGRESS_INTERVAL_S = 0.05  # at most ~20 progress messages per second per task
+PROGRESS_INTERVAL_S = 0.05  # at most ~20 progress messages (batches) per second per task
 
 
 @dataclass(frozen=True)
@@ -77,29 +78,39 @@ def execute(task: Task) -> PlanResult:
         def stop() -> bool:
             return bool(flags[slot])
 
-    budget = Budget(task.time_limit_s, stop=stop, progress=_progress_sender(task.task_id))
-    return run(
-        task.algorithm,
-        task.problem,
-        task.params,
-        seed=task.seed,
-        budget=budget,
-        compare_optimal=task.compare_optimal,
-        max_cells=task.max_cells,
-    )
+    sender = _ProgressSender(task.task_id, _channels.progress)
+    budget = Budget(task.time_limit_s, stop=stop, progress=sender.send if sender.queue else None)
+    try:
+        return run(
+            task.algorithm,
+            task.problem,
+            task.params,
+            seed=task.seed,
+            budget=budget,
+            compare_optimal=task.compare_optimal,
+            max_cells=task.max_cells,
+        )
+    finally:
+        sender.flush()
 
 
-def _progress_sender(task_id: str) -> Any:
-    queue = _channels.progress
-    if queue is None:
-        return None
-    last = -PROGRESS_INTERVAL_S
+class _ProgressSender:
+    """Every iteration's ``Progress``, sent in batches: at most one message per interval."""
 
-    def send(progress: Progress) -> None:
-        nonlocal last
+    def __init__(self, task_id: str, queue: Any) -> None:
+        self.task_id = task_id
+        self.queue = queue
+        self.batch: list[Progress] = []
+        self.last = -PROGRESS_INTERVAL_S
+
+    def send(self, progress: Progress) -> None:
+        self.batch.append(progress)
         now = time.monotonic()
-        if now - last >= PROGRESS_INTERVAL_S:
-            last = now
-            queue.put_nowait((task_id, progress))
+        if now - self.last >= PROGRESS_INTERVAL_S:
+            self.last = now
+            self.flush()
 
-    return send
+    def flush(self) -> None:
+        if self.batch and self.queue is not None:
+            self.queue.put_nowait((self.task_id, self.batch))
+            self.batch = []

@@ -6,7 +6,8 @@
   has answered a ping, i.e. finished warming up.
 - Progress: one ``multiprocessing.Queue`` per pool generation (a worker killed while writing
   could leave a queue locked, so a rebuilt pool gets a fresh one); a reader thread dispatches
-  ``(task_id, Progress)`` to the ``on_progress`` callback on the event loop.
+  ``(task_id, [Progress, ...])`` batches (every iteration, at most one message per 50 ms per
+  task) to the ``on_progress`` callback, one call per iteration, on the event loop.
 - Cancel flags: a shared byte array (``service.worker``), one slot per submitted task; a slot is
   freed when the worker is done with its task, never earlier. The array outlives pool rebuilds.
 - A dead worker (``BrokenProcessPool``) fails every in-flight task with ``WorkerLost``; the pool
@@ -57,16 +58,16 @@ class _Generation:
         self.stopping = threading.Event()
         self.reader: threading.Thread | None = None
 
-    def start_reader(self, dispatch: Callable[[str, Progress], None]) -> None:
+    def start_reader(self, dispatch: Callable[[str, list[Progress]], None]) -> None:
         def read() -> None:
             while not self.stopping.is_set():
                 try:
-                    task_id, progress = self.progress.get(timeout=0.2)
+                    task_id, batch = self.progress.get(timeout=0.2)
                 except queue.Empty:
                     continue
                 except (EOFError, OSError, ValueError):  # queue closed or torn by a dead worker
                     return
-                dispatch(task_id, progress)
+                dispatch(task_id, batch)
 
         self.reader = threading.Thread(target=read, name=f"progress-{self.number}", daemon=True)
         self.reader.start()
@@ -207,16 +208,17 @@ class LocalBackend:
             with contextlib.suppress(RuntimeError):  # loop closed meanwhile
                 loop.call_soon_threadsafe(self._release, task_id, slot)
 
-    def _dispatch(self, task_id: str, progress: Progress) -> None:
+    def _dispatch(self, task_id: str, batch: list[Progress]) -> None:
         listener = self._listeners.get(task_id)
         if listener is not None:
             try:
-                listener(progress)
+                for progress in batch:
+                    listener(progress)
             except Exception:
                 log.exception("progress listener of task %s failed", task_id)
 
-    def _dispatch_threadsafe(self, task_id: str, progress: Progress) -> None:
+    def _dispatch_threadsafe(self, task_id: str, batch: list[Progress]) -> None:
         loop = self._loop
         if loop is not None and not loop.is_closed():
             with contextlib.suppress(RuntimeError):
-                loop.call_soon_threadsafe(self._dispatch, task_id, progress)
+                loop.call_soon_threadsafe(self._dispatch, task_id, batch)
