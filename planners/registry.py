@@ -10,17 +10,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from planners import aco_maklink, fuzzy, search, visibility
-from planners.aco import classic as aco_classic
-from planners.aco import hybrid as aco_hybrid
+from planners import aco_maklink, search, visibility
 from planners.params import NoParams
 from planners.problem import PlanResult
 
 PlanFunction = Callable[..., PlanResult]  # plan(problem, params, *, rng, budget)
-CITATION_001 = (
-    "Iswanto, Wahyunggoro, O., Cahyadi, A. I. (2016). Path planning based on fuzzy decision "
-    "trees and potential field. IJECE 6(1) (seed 001_d48d1542b73ab44c)."
-)
 
 
 @dataclass(frozen=True)
@@ -77,29 +71,6 @@ REGISTRY: dict[str, PlannerSpec] = {
         "paths among polyhedral obstacles. Communications of the ACM 22(10), 560-570.",
         any_angle=True,
     ),
-    "aco": PlannerSpec(
-        aco_classic.plan,
-        aco_classic.AcoParams,
-        "grid",
-        "Seed 002's classic ant algorithm on the grid: pheromone per cell, tabu list, roulette "
-        "wheel on tau^alpha * eta^beta with eta = 1/d(cell, goal).",
-        "The Ant Algorithm for Solving Robot Path Planning Problem "
-        "(seed 002_1280895f1335535f).",
-        stochastic=True,
-        warm_params={"ants": 2, "iterations": 2},
-    ),
-    "aco_hybrid": PlannerSpec(
-        aco_hybrid.plan,
-        aco_hybrid.AcoHybridParams,
-        "grid",
-        "Seed 004's improved ant colony hybrid: initial pheromone, angle and potential-field "
-        "heuristic, PSO-style pheromone update, line-of-sight secondary optimisation.",
-        "Improved Ant Colony Hybrid Algorithm for Robot Path Planning "
-        "(seed 004_c1316c9a9b27baa1).",
-        any_angle=True,
-        stochastic=True,
-        warm_params={"ants": 2, "iterations": 2},
-    ),
     "aco_maklink_classic": PlannerSpec(
         aco_maklink.plan_classic,
         aco_maklink.MaklinkClassicParams,
@@ -125,25 +96,5 @@ REGISTRY: dict[str, PlannerSpec] = {
         stochastic=True,
         join_style="mitre",
         warm_params={"ants": 4, "iterations": 3},
-    ),
-    "fdt": PlannerSpec(
-        fuzzy.plan_fdt,
-        fuzzy.FdtParams,
-        "grid",
-        "Seed 001's reactive agent: a fuzzy decision tree over five neighbour values of the "
-        "environment matrix K_A·R_G; stops in local minima (LOCAL_MINIMUM).",
-        CITATION_001,
-        reactive=True,
-        warm_params={"max_steps": 50},
-    ),
-    "fdt_apf": PlannerSpec(
-        fuzzy.plan_fdt_apf,
-        fuzzy.FdtApfParams,
-        "grid",
-        "Seed 001's fuzzy decision tree on a potential-field environment matrix "
-        "(K_A·R_G + Σ K_R/R_O), escaping basins by visit penalties.",
-        CITATION_001,
-        reactive=True,
-        warm_params={"max_steps": 50},
     ),
 }
