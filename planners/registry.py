@@ -10,7 +10,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from planners import aco_maklink, search, visibility
+from planners import aco_maklink, fuzzy, search, visibility
 from planners.params import NoParams
 from planners.problem import PlanResult
 
@@ -96,5 +96,27 @@ REGISTRY: dict[str, PlannerSpec] = {
         stochastic=True,
         join_style="mitre",
         warm_params={"ants": 4, "iterations": 3},
+    ),
+    "fdt": PlannerSpec(
+        fuzzy.plan_fdt,
+        fuzzy.FdtParams,
+        "grid",
+        "Seed 001's reactive agent: a fuzzy decision tree over five neighbour values of the "
+        "environment matrix K_A·R_G; stops in local minima (LOCAL_MINIMUM).",
+        "Iswanto, Wahyunggoro, O., Cahyadi, A. I. (2016). Path planning based on fuzzy "
+        "decision trees and potential field. IJECE 6(1) (seed 001_d48d1542b73ab44c).",
+        reactive=True,
+        warm_params={"max_steps": 50},
+    ),
+    "fdt_apf": PlannerSpec(
+        fuzzy.plan_fdt_apf,
+        fuzzy.FdtApfParams,
+        "grid",
+        "Seed 001's fuzzy decision tree on a potential-field environment matrix "
+        "(K_A·R_G + Σ K_R/R_O), escaping basins by visit penalties.",
+        "Iswanto, Wahyunggoro, O., Cahyadi, A. I. (2016). Path planning based on fuzzy "
+        "decision trees and potential field. IJECE 6(1) (seed 001_d48d1542b73ab44c).",
+        reactive=True,
+        warm_params={"max_steps": 50},
     ),
 }
