@@ -116,11 +116,23 @@ def from_invalid_input(exc: InvalidInput) -> ProblemError:
     return ProblemError(422, code, INVALID_INPUT_TITLES[code], str(exc), errors=errors)
 
 
+_STATUS_FIELDS = {
+    Status.START_OUTSIDE_MAP: "start",
+    Status.START_OCCUPIED: "start",
+    Status.GOAL_OUTSIDE_MAP: "goal",
+    Status.GOAL_OCCUPIED: "goal",
+}
+
+
 def from_status(
     status: Status, detail: str = "", extra: Mapping[str, Any] | None = None
 ) -> ProblemError:
+    """The problem of a planner status that is not a success."""
     http, title = STATUS_PROBLEMS.get(status, (422, status.value))
-    return ProblemError(http, status.value, title, detail or title, extra=extra)
+    detail = detail or title
+    field = _STATUS_FIELDS.get(status)
+    errors = [field_error(field, detail, status.value.lower())] if field else None
+    return ProblemError(http, status.value, title, detail, errors=errors, extra=extra)
 
 
 # -- pydantic validation errors ------------------------------------------------------------
@@ -174,7 +186,9 @@ def from_validation_errors(raw: Sequence[Any]) -> ProblemError:
             path = [*path, discriminator] if discriminator else path
         elif kind == "too_long" and code == "VALIDATION_ERROR":
             code = "LIMIT_EXCEEDED"
-        if path and path[-1] != "" and "input" in err and kind not in ("missing",):
+        if not path and kind == "missing":
+            message = "A JSON request body is required."
+        elif path and "input" in err and kind != "missing" and not isinstance(err["input"], dict):
             value = _short(err["input"])
             if value is not None:
                 message = f"{message} (got {value})"

@@ -9,9 +9,10 @@ stop flag is set. A non-SOLVED status is raised as its problem (422 ``NO_VALID_P
 from __future__ import annotations
 
 import asyncio
+import contextlib
 from typing import Any
 
-from planners.problem import Status
+from planners.problem import PlanResult, Status
 from schemas.requests import RequestBase
 from service.backends.local import LocalBackend, WorkerLost
 from service.convert import failure_members, result_to_wire, to_task
@@ -25,8 +26,14 @@ async def plan_now(app_state: Any, request: RequestBase) -> dict[str, Any]:
     backend: LocalBackend = app_state.backend
     task = to_task(request, settings, time_cap_s=settings.sync_time_limit_s)
     hard_cap = task.time_limit_s + settings.hard_cap_grace_s
+    jobs = getattr(app_state, "jobs", None)  # shares the pool's slots and queue limit with jobs
+
+    async def run_in_slot() -> PlanResult:
+        async with jobs.slot() if jobs is not None else contextlib.nullcontext():
+            return await backend.run(task)
+
     try:
-        result = await asyncio.wait_for(backend.run(task), hard_cap)
+        result = await asyncio.wait_for(run_in_slot(), hard_cap)
     except TimeoutError:
         backend.cancel(task.task_id)
         raise ProblemError(
@@ -45,5 +52,21 @@ async def plan_now(app_state: Any, request: RequestBase) -> dict[str, Any]:
         ) from None
     wire = result_to_wire(result, include_field=request.include_field)
     if result.status is not Status.SOLVED or result.path is None:
-        raise from_status(result.status, result.message, extra=failure_members(wire))
+        detail = result.message or describe_status(result.status, request)
+        raise from_status(result.status, detail, extra=failure_members(wire))
     return wire
+
+
+def describe_status(status: Status, request: RequestBase) -> str:
+    """A one-line explanation of a failed status that names the offending point."""
+    point = request.start if status.value.startswith("START") else request.goal
+    which = "Start" if status.value.startswith("START") else "Goal"
+    xy = f"[{point[0]:g}, {point[1]:g}]"
+    if status in (Status.START_OUTSIDE_MAP, Status.GOAL_OUTSIDE_MAP):
+        return f"{which} {xy} is outside the map."
+    if status in (Status.START_OCCUPIED, Status.GOAL_OCCUPIED):
+        radius = f" (robot radius {request.robot_radius:g} m)" if request.robot_radius else ""
+        return f"{which} {xy} is inside an obstacle{radius}."
+    if status is Status.TIMEOUT:
+        return "The planner ran out of time before it found a path."
+    return status.value

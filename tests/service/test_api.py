@@ -1,0 +1,404 @@
+"""POST /v1/plan, GET /v1/algorithms, health and docs through the real app and process pool."""
+
+from __future__ import annotations
+
+import json
+import math
+from typing import Any
+
+import pytest
+from httpx import Client
+
+from planners.params import as_dict
+from planners.registry import REGISTRY
+from tests.service.conftest import TEST_LIMITS
+from tests.service.maps import (
+    GRID_GOAL,
+    GRID_ROWS,
+    GRID_START,
+    POLYGON_GOAL,
+    POLYGON_START,
+    grid_request,
+    polygon_request,
+)
+
+PROBLEM = "application/problem+json"
+
+
+def post(api: Client, body: Any) -> Any:
+    return api.post("/v1/plan", json=body)
+
+
+def assert_problem(response: Any, status: int, code: str) -> dict[str, Any]:
+    assert response.status_code == status, response.text
+    assert response.headers["content-type"] == PROBLEM
+    doc = response.json()
+    assert doc["status"] == status and doc["code"] == code
+    assert doc["type"].startswith("https://") and doc["title"] and doc["detail"]
+    assert "Traceback" not in response.text
+    return doc
+
+
+def raw_post(api: Client, text: str) -> Any:
+    return api.post("/v1/plan", content=text, headers={"content-type": "application/json"})
+
+
+# -- happy paths ---------------------------------------------------------------------------
+def test_astar_exact_path_on_the_grid(api: Client) -> None:
+    r = post(api, grid_request("astar"))
+    assert r.status_code == 200, r.text
+    assert r.headers["content-type"] == "application/json"
+    result = r.json()
+    assert result["status"] == "SOLVED"
+    assert result["path"][0] == GRID_START and result["path"][-1] == GRID_GOAL
+    assert result["length"] == pytest.approx(9 + 3 * math.sqrt(2), abs=1e-9)
+    assert result["cells"][0] == [5, 0] and result["cells"][-1] == [5, 5]
+    assert result["seed"] == 1
+    assert result["params"] == {"heuristic_weight": 1.0}
+    assert result["planning_time_ms"] > 0
+
+
+@pytest.mark.parametrize("name", list(REGISTRY))
+@pytest.mark.parametrize("kind", ["grid", "polygons"])
+def test_every_planner_plans_on_both_map_kinds(api: Client, name: str, kind: str) -> None:
+    body = grid_request(name) if kind == "grid" else polygon_request(name)
+    start, goal = (GRID_START, GRID_GOAL) if kind == "grid" else (POLYGON_START, POLYGON_GOAL)
+    r = post(api, body)
+    if REGISTRY[name].reactive and r.status_code == 422:
+        doc = assert_problem(r, 422, "LOCAL_MINIMUM")  # an honest failure still has its path
+        assert doc["path"][0] == start
+        return
+    assert r.status_code == 200, r.text
+    result = r.json()
+    path = result["path"]
+    assert path[0] == pytest.approx(start) and path[-1] == pytest.approx(goal)
+    assert result["length"] >= math.dist(start, goal) - 1e-9
+    assert result["params"] == as_dict(REGISTRY[name].params())
+    assert result["seed"] == 1
+    if result["convergence"] is not None:
+        columns = result["convergence"]
+        assert len(columns["iteration"]) == result["iterations"] == len(columns["best_length"])
+
+
+def test_same_seed_same_answer(api: Client) -> None:
+    stochastic = [n for n, s in REGISTRY.items() if s.stochastic]
+    if not stochastic:
+        pytest.skip("no stochastic planner registered yet")
+    body = polygon_request(stochastic[0], params={"iterations": 5})
+    first, second = post(api, body).json(), post(api, body).json()
+    assert first["path"] == second["path"]
+    assert first["convergence"]["best_length"] == second["convergence"]["best_length"]
+
+
+def test_compare_optimal_reports_the_gap(api: Client) -> None:
+    result = post(api, grid_request("astar", compare_optimal=True)).json()
+    assert result["optimal"] == pytest.approx(result["length"])
+    assert result["optimality_gap"] == pytest.approx(0.0, abs=1e-12)
+
+
+def test_cells_encoding_equals_rows(api: Client) -> None:
+    cells = [[1 if ch == "#" else 0 for ch in row] for row in GRID_ROWS]
+    body = grid_request("astar")
+    body["map"] = {"kind": "grid", "cells": cells}
+    assert post(api, body).json()["path"] == post(api, grid_request("astar")).json()["path"]
+
+
+def test_resolution_and_origin_place_the_grid(api: Client) -> None:
+    body = grid_request("astar", start=[10.25, 20.25], goal=[12.75, 20.25])
+    body["map"] = {"kind": "grid", "rows": GRID_ROWS, "resolution": 0.5, "origin": [10, 20]}
+    result = post(api, body).json()
+    assert result["length"] == pytest.approx((9 + 3 * math.sqrt(2)) / 2, abs=1e-9)
+
+
+# -- bad requests: (description, body or raw JSON text, status, code, field) -----------------
+def _grid(**map_fields: Any) -> dict[str, Any]:
+    body = grid_request("astar")
+    body["map"] = {"kind": "grid", **map_fields}
+    return body
+
+
+def _polygons(obstacles: list[Any], **fields: Any) -> dict[str, Any]:
+    body = polygon_request("visibility_graph", **fields)
+    body["map"] = {"kind": "polygons", "bounds": [0, 0, 10, 10], "obstacles": obstacles}
+    return body
+
+
+BOWTIE = [[5, 5], [6, 6], [6, 5], [5, 6]]
+SQUARE = [[3, 3], [4, 3], [4, 4], [3, 4]]
+WALLED = ["..#..", "..#..", "..#.."]  # goal side cut off
+BAD_REQUESTS: list[tuple[str, Any, int, str, str | None]] = [
+    ("malformed JSON", '{"map": {"kind": "grid",', 422, "VALIDATION_ERROR", None),
+    ("not an object", "[1, 2, 3]", 422, "VALIDATION_ERROR", None),
+    ("empty body", "", 422, "VALIDATION_ERROR", None),
+    (
+        "NaN",
+        json.dumps(grid_request("astar")).replace("[0.5, 0.5]", "[NaN, 0.5]"),
+        422,
+        "VALIDATION_ERROR",
+        "start.0",
+    ),
+    (
+        "Infinity",
+        json.dumps(grid_request("astar", params={"heuristic_weight": 1.5})).replace(
+            "1.5", "Infinity"
+        ),
+        422,
+        "VALIDATION_ERROR",
+        "params.heuristic_weight",
+    ),
+    ("wrong type", grid_request("astar", start="here"), 422, "VALIDATION_ERROR", "start"),
+    ("wrong type in map", _grid(rows=[1, 2]), 422, "VALIDATION_ERROR", "map.rows.0"),
+    ("ragged rows", _grid(rows=["....", "..", "...."]), 422, "VALIDATION_ERROR", "map.rows.1"),
+    ("unknown character", _grid(rows=["....", ".x.."]), 422, "VALIDATION_ERROR", "map.rows.1"),
+    ("bad cell value", _grid(cells=[[0, 2], [0, 0]]), 422, "VALIDATION_ERROR", "map.cells.0"),
+    ("empty map", _grid(rows=[]), 422, "VALIDATION_ERROR", "map.rows"),
+    ("rows and cells", _grid(rows=[".."], cells=[[0, 0]]), 422, "VALIDATION_ERROR", "map"),
+    (
+        "missing map kind",
+        {**grid_request(), "map": {"rows": [".."]}},
+        422,
+        "VALIDATION_ERROR",
+        "map.kind",
+    ),
+    (
+        "unknown map kind",
+        {**grid_request(), "map": {"kind": "mesh"}},
+        422,
+        "VALIDATION_ERROR",
+        "map.kind",
+    ),
+    (
+        "self-intersecting polygon",
+        _polygons([SQUARE, BOWTIE]),
+        422,
+        "VALIDATION_ERROR",
+        "map.obstacles.1",
+    ),
+    (
+        "empty bounds",
+        {**_polygons([]), "map": {"kind": "polygons", "bounds": [0, 0, 0, 5]}},
+        422,
+        "VALIDATION_ERROR",
+        "map.bounds",
+    ),
+    ("start outside", grid_request(start=[-1.0, 0.5]), 422, "START_OUTSIDE_MAP", "start"),
+    ("goal outside", grid_request(goal=[0.5, 99.0]), 422, "GOAL_OUTSIDE_MAP", "goal"),
+    ("start in obstacle", grid_request(start=[3.5, 0.5]), 422, "START_OCCUPIED", "start"),
+    ("goal in obstacle", grid_request(goal=[3.5, 2.5]), 422, "GOAL_OCCUPIED", "goal"),
+    (
+        "start in polygon",
+        _polygons([SQUARE], start=[3.5, 3.5]),
+        422,
+        "START_OCCUPIED",
+        "start",
+    ),
+    (
+        "goal unreachable",
+        {**_grid(rows=WALLED), "start": [0.5, 0.5], "goal": [4.5, 0.5]},
+        422,
+        "NO_VALID_PATH",
+        None,
+    ),
+    ("grid over the cell limit", _grid(rows=["." * 101] * 100), 422, "LIMIT_EXCEEDED", "map.rows"),
+    ("too many polygons", _polygons([SQUARE] * 21), 422, "LIMIT_EXCEEDED", "map.obstacles"),
+    (
+        "too many vertices",
+        _polygons([[[5 + math.cos(t / 10), 5 + math.sin(t / 10)] for t in range(63)]]),
+        422,
+        "LIMIT_EXCEEDED",
+        "map.obstacles.0",
+    ),
+    (
+        "raster over the cell limit",
+        polygon_request("astar", raster_resolution=0.01),
+        422,
+        "LIMIT_EXCEEDED",
+        "raster_resolution",
+    ),
+    (
+        "time limit over the cap",
+        grid_request(time_limit_s=21),
+        422,
+        "LIMIT_EXCEEDED",
+        "time_limit_s",
+    ),
+    ("unknown algorithm", grid_request("quantum_annealing"), 422, "INVALID_PLANNER", "algorithm"),
+    ("algorithm not a string", grid_request(7), 422, "INVALID_PLANNER", "algorithm"),
+    (
+        "missing algorithm",
+        {k: v for k, v in grid_request().items() if k != "algorithm"},
+        422,
+        "VALIDATION_ERROR",
+        "algorithm",
+    ),
+    (
+        "unknown parameter",
+        grid_request(params={"heuristic_weight": 1, "turbo": True}),
+        422,
+        "VALIDATION_ERROR",
+        "params.turbo",
+    ),
+    (
+        "parameter out of range",
+        grid_request(params={"heuristic_weight": 0.5}),
+        422,
+        "VALIDATION_ERROR",
+        "params.heuristic_weight",
+    ),
+    (
+        "parameter wrong type",
+        grid_request(params={"heuristic_weight": "big"}),
+        422,
+        "VALIDATION_ERROR",
+        "params.heuristic_weight",
+    ),
+    ("unknown top-level field", grid_request(colour="red"), 422, "VALIDATION_ERROR", "colour"),
+    (
+        "negative robot radius",
+        grid_request(robot_radius=-1),
+        422,
+        "VALIDATION_ERROR",
+        "robot_radius",
+    ),
+    ("bad connectivity", grid_request(connectivity=6), 422, "VALIDATION_ERROR", "connectivity"),
+    ("negative seed", grid_request(seed=-3), 422, "VALIDATION_ERROR", "seed"),
+    ("zero time limit", grid_request(time_limit_s=0), 422, "VALIDATION_ERROR", "time_limit_s"),
+    ("robot too big", _polygons([], robot_radius=6), 422, "VALIDATION_ERROR", "robot_radius"),
+    ("no time to plan", grid_request(time_limit_s=1e-9), 422, "TIMEOUT", None),
+]
+
+
+@pytest.mark.parametrize(
+    ("body", "status", "code", "field"),
+    [case[1:] for case in BAD_REQUESTS],
+    ids=[case[0] for case in BAD_REQUESTS],
+)
+def test_bad_request(api: Client, body: Any, status: int, code: str, field: str | None) -> None:
+    r = raw_post(api, body) if isinstance(body, str) else post(api, body)
+    doc = assert_problem(r, status, code)
+    if field is not None:
+        fields = [e["field"] for e in doc["errors"]]
+        assert field in fields, doc
+        entry = doc["errors"][fields.index(field)]
+        assert entry["pointer"] == "#/" + field.replace(".", "/")
+        assert entry["message"]
+
+
+def test_self_intersecting_polygon_names_its_index(api: Client) -> None:
+    doc = post(api, _polygons([SQUARE, BOWTIE])).json()
+    assert "Obstacle 1" in doc["detail"] and "intersection" in doc["detail"].lower()
+
+
+def test_unknown_algorithm_lists_the_available_ones(api: Client) -> None:
+    doc = post(api, grid_request("quantum_annealing")).json()
+    assert "quantum_annealing" in doc["detail"]
+    assert all(name in doc["detail"] for name in REGISTRY)
+
+
+def test_failed_plan_carries_the_planner_members(api: Client) -> None:
+    doc = post(api, {**_grid(rows=WALLED), "start": [0.5, 0.5], "goal": [4.5, 0.5]}).json()
+    assert doc["planner_status"] == "NO_VALID_PATH"
+    assert doc["seed"] == 1 and "path" not in doc
+
+
+@pytest.mark.skipif("fdt" not in REGISTRY, reason="fdt not registered yet")
+def test_local_minimum_carries_the_partial_path(api: Client) -> None:
+    trap = [  # a U open to the left; the goal lies behind its closed right side
+        "..........",
+        "..#####...",
+        "......#...",
+        "......#...",
+        "..#####...",
+        "..........",
+    ]
+    body = {
+        "map": {"kind": "grid", "rows": trap},
+        "start": [0.5, 3.5],
+        "goal": [9.5, 3.5],
+        "algorithm": "fdt",
+        "seed": 1,
+        "include_field": True,
+    }
+    r = post(api, body)
+    if r.status_code == 200:
+        pytest.skip("fdt escaped this trap")
+    doc = assert_problem(r, 422, "LOCAL_MINIMUM")
+    assert doc["path"][0] == [0.5, 3.5]
+    assert doc["length"] > 0 and "extras" in doc
+
+
+# -- byte limit (raw body, before parsing) -------------------------------------------------
+def test_body_over_the_byte_limit(api: Client) -> None:
+    padding = " " * (TEST_LIMITS["max_body_bytes"] + 1)  # type: ignore[operator]
+    r = raw_post(api, json.dumps(grid_request()) + padding)
+    doc = assert_problem(r, 413, "CONTENT_TOO_LARGE")
+    assert doc["limit_bytes"] == TEST_LIMITS["max_body_bytes"]
+
+
+def test_chunked_body_over_the_byte_limit(api: Client) -> None:
+    def chunks() -> Any:
+        yield b'{"map": {"kind": "grid", "rows": ['
+        for _ in range(300):
+            yield b'"' + b"." * 1000 + b'",'
+        yield b'"."]}}'
+
+    r = api.post("/v1/plan", content=chunks(), headers={"content-type": "application/json"})
+    assert "content-length" not in r.request.headers
+    assert_problem(r, 413, "CONTENT_TOO_LARGE")
+
+
+def test_chunked_body_under_the_limit_is_planned(api: Client) -> None:
+    body = json.dumps(grid_request()).encode()
+    r = api.post(
+        "/v1/plan",
+        content=iter([body[:10], body[10:]]),
+        headers={"content-type": "application/json"},
+    )
+    assert r.status_code == 200, r.text
+
+
+# -- other routes --------------------------------------------------------------------------
+def test_unknown_route_is_a_problem(api: Client) -> None:
+    assert_problem(api.get("/v2/teleport"), 404, "NOT_FOUND")
+    assert_problem(api.get("/v1/plan"), 405, "METHOD_NOT_ALLOWED")
+
+
+def test_algorithms_lists_every_planner_and_the_limits(api: Client) -> None:
+    r = api.get("/v1/algorithms")
+    assert r.status_code == 200
+    doc = r.json()
+    assert [a["name"] for a in doc["algorithms"]] == list(REGISTRY)
+    for info in doc["algorithms"]:
+        spec = REGISTRY[info["name"]]
+        assert info["native_kind"] == spec.kind
+        assert sorted(info["kinds"]) == ["grid", "polygons"] and info["kinds"][0] == spec.kind
+        assert info["description"] == spec.description and info["citation"] == spec.citation
+        assert info["defaults"] == as_dict(spec.params())
+        props = info["params_schema"].get("properties", {})
+        assert set(props) == set(info["defaults"])
+        assert all(p.get("description") for p in props.values())
+    limits = doc["limits"]
+    for key in ("max_body_bytes", "max_grid_cells", "max_polygons", "max_vertices"):
+        assert limits[key] == TEST_LIMITS[key]
+    assert limits["sync_time_limit_s"] == TEST_LIMITS["sync_time_limit_s"]
+
+
+def test_livez_and_readyz(api: Client) -> None:
+    assert api.get("/livez").json() == {"status": "ok"}
+    r = api.get("/readyz")
+    assert r.status_code == 200 and r.json()["checks"]["pool"] is True
+
+
+def test_docs_and_openapi_render(api: Client) -> None:
+    r = api.get("/docs")
+    assert r.status_code == 200 and "text/html" in r.headers["content-type"]
+    spec = api.get("/openapi.json").json()
+    operation = spec["paths"]["/v1/plan"]["post"]
+    body_schema = json.dumps(operation["requestBody"])
+    assert "discriminator" in body_schema or len(REGISTRY) == 1
+    assert "application/problem+json" in operation["responses"]["422"]["content"]
+    assert {"/v1/algorithms", "/livez", "/readyz"} <= set(spec["paths"])
+    schemas = spec["components"]["schemas"]
+    for name in REGISTRY:
+        member = "".join(p.capitalize() for p in name.split("_")) + "Request"
+        assert member in schemas
