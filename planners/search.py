@@ -248,8 +248,13 @@ def grid_search(
     theta: bool = False,
     budget: Budget | None = None,
     chunk: int = CHUNK,
+    heap_capacity: int = 1 << 14,
 ) -> PlanResult:
-    """Search from cell ``start`` to cell ``goal`` (``(row, col)``, both free)."""
+    """Search from cell ``start`` to cell ``goal`` (``(row, col)``, both free).
+
+    ``heuristic`` is one of ``H_*`` (cell units, scaled by ``weight``); ``theta`` switches on
+    Theta*'s line-of-sight relaxation. The budget is checked every ``chunk`` expansions.
+    """
     budget = budget or Budget()
     stop = budget.exhausted(0)
     if stop is not None:
@@ -267,9 +272,8 @@ def grid_search(
     conf = np.array([width, t, heuristic, int(theta), max_pinched], dtype=np.int64)
     g = np.empty(n)  # read only where cell is OPEN or CLOSED
     parent = np.empty(n, dtype=np.int32)
-    capacity = min(n + 16, 1 << 14)
-    heap_key = np.empty((capacity, 2))
-    heap_node = np.empty(capacity, dtype=np.int32)
+    heap_key = np.empty((heap_capacity, 2))  # grown by doubling when full
+    heap_node = np.empty(heap_capacity, dtype=np.int32)
     g[s], parent[s], cell[s] = 0.0, s, OPEN
     heap_key[0], heap_node[0] = 0.0, s
     counters = np.array([1, 0], dtype=np.int64)
