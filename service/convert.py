@@ -114,12 +114,19 @@ def to_task(
         task_id=task_id or uuid.uuid4().hex,
         algorithm=request.algorithm,
         problem=to_problem(request),
-        params=request.params.model_dump(),
+        params=_params(request),
         seed=request.seed,
         time_limit_s=request.time_limit_s or time_cap_s,
         compare_optimal=request.compare_optimal,
         max_cells=settings.max_raster_cells,
     )
+
+
+def _params(request: RequestBase) -> dict[str, Any]:
+    params = request.params.model_dump()
+    if request.include_field and "include_field" in params:  # the top-level switch, for fdt*
+        params["include_field"] = True
+    return params
 
 
 # -- results -------------------------------------------------------------------------------
@@ -175,7 +182,7 @@ def result_to_wire(result: PlanResult, *, include_field: bool = False) -> dict[s
             "turns": int(result.raw.turns),
         }
     extras = result.extras or {}
-    if not include_field:
+    if not (include_field or result.params.get("include_field")):
         extras = {k: v for k, v in extras.items() if k not in FIELD_EXTRAS}
     return {
         "status": result.status.value,

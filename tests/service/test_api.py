@@ -324,7 +324,9 @@ def test_local_minimum_carries_the_partial_path(api: Client) -> None:
         pytest.skip("fdt escaped this trap")
     doc = assert_problem(r, 422, "LOCAL_MINIMUM")
     assert doc["path"][0] == [0.5, 3.5]
-    assert doc["length"] > 0 and "extras" in doc
+    assert doc["length"] > 0
+    field = doc["extras"]["field"]  # include_field: the environment matrix, rows top first
+    assert len(field) == len(trap) and len(field[0]) == len(trap[0])
 
 
 # -- byte limit (raw body, before parsing) -------------------------------------------------

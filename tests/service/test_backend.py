@@ -1,0 +1,177 @@
+"""LocalBackend: the real process pool – imports, results, errors, progress, cancel, crashes."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import signal
+import threading
+import time
+from collections.abc import Coroutine, Iterator
+from typing import Any, TypeVar
+
+import pytest
+
+from planners.grid import GridEnv
+from planners.polygons import PolygonEnv
+from planners.problem import InvalidInput, Problem, Progress, Status
+from planners.registry import REGISTRY
+from service import worker
+from service.backends.local import LocalBackend, Task, WorkerLost
+from service.errors import ProblemError
+from service.planning import plan_now
+from tests.service.conftest import make_settings
+
+T = TypeVar("T")
+WEB_STACK = {"fastapi", "starlette", "pydantic", "pydantic_settings", "uvicorn", "httpx", "schemas"}
+OPEN_GRID = GridEnv.from_rows(["." * 40] * 40)
+
+
+class Loop:
+    """An event loop in a thread, so sync tests can share one started backend."""
+
+    def __init__(self) -> None:
+        self.loop = asyncio.new_event_loop()
+        self.thread = threading.Thread(target=self.loop.run_forever, daemon=True)
+        self.thread.start()
+
+    def run(self, coro: Coroutine[Any, Any, T], timeout: float = 60) -> T:
+        return asyncio.run_coroutine_threadsafe(coro, self.loop).result(timeout)
+
+    def close(self) -> None:
+        self.loop.call_soon_threadsafe(self.loop.stop)
+        self.thread.join(timeout=10)
+        self.loop.close()
+
+
+@pytest.fixture(scope="module")
+def loop() -> Iterator[Loop]:
+    lp = Loop()
+    yield lp
+    lp.close()
+
+
+@pytest.fixture(scope="module")
+def backend(loop: Loop) -> Iterator[LocalBackend]:
+    be = LocalBackend(2, warm=True)
+    loop.run(be.start(), timeout=120)
+    yield be
+    loop.run(be.close())
+
+
+def task(algorithm: str, problem: Problem, **fields: Any) -> Task:
+    defaults: dict[str, Any] = {"params": {}, "seed": 3, "time_limit_s": 30.0}
+    defaults.update(fields)
+    task_id = f"t-{time.monotonic_ns()}"
+    return Task(task_id=task_id, algorithm=algorithm, problem=problem, **defaults)
+
+
+def long_task() -> Task:
+    """An ant colony that would run for many seconds (stopped by the tests)."""
+    name = "aco" if "aco" in REGISTRY else next(n for n, s in REGISTRY.items() if s.stochastic)
+    problem = Problem(OPEN_GRID, (0.5, 0.5), (39.5, 39.5))
+    return task(name, problem, params={"ants": 100, "iterations": 10000})
+
+
+def test_workers_import_only_planners_and_the_stdlib(loop: Loop, backend: LocalBackend) -> None:
+    generation = backend._generation
+    assert generation is not None
+    for _ in range(2):
+        modules = set(generation.pool.submit(worker.loaded_top_level_modules).result(30))
+        assert "planners" in modules
+        assert not modules & WEB_STACK, modules & WEB_STACK
+
+
+def test_run_returns_the_planners_result(loop: Loop, backend: LocalBackend) -> None:
+    problem = Problem(GridEnv.from_rows(["...", ".#.", "..."]), (0.5, 0.5), (2.5, 2.5))
+    result = loop.run(backend.run(task("astar", problem)))
+    assert result.status is Status.SOLVED
+    assert result.length == pytest.approx(4.0)  # around the block, no corner cutting
+    assert backend.healthy() and len(backend.pids) == 2
+
+
+def test_invalid_input_comes_back_unchanged(loop: Loop, backend: LocalBackend) -> None:
+    env = PolygonEnv.from_spec([], bounds=[0, 0, 10, 10])
+    problem = Problem(env, (1.0, 1.0), (9.0, 9.0), raster_resolution=0.001)
+    with pytest.raises(InvalidInput) as info:
+        loop.run(backend.run(task("astar", problem, max_cells=1000)))
+    assert info.value.code == "LIMIT_EXCEEDED" and info.value.field == "raster_resolution"
+
+
+def test_progress_then_cancel(loop: Loop, backend: LocalBackend) -> None:
+    seen: list[Progress] = []
+    first = threading.Event()
+
+    def on_progress(progress: Progress) -> None:
+        seen.append(progress)
+        first.set()
+
+    t = long_task()
+
+    async def run_and_cancel() -> Any:
+        running = asyncio.ensure_future(backend.run(t, on_progress=on_progress))
+        while not first.is_set():
+            await asyncio.sleep(0.01)
+        backend.cancel(t.task_id)
+        return await running
+
+    result = loop.run(run_and_cancel(), timeout=30)
+    assert result.status is Status.CANCELLED
+    assert seen and seen[0].iteration >= 1
+
+
+def test_dead_worker_gives_worker_lost_and_the_pool_recovers(
+    loop: Loop, backend: LocalBackend
+) -> None:
+    t = long_task()
+    started = threading.Event()
+    before = backend.pids
+
+    async def run_and_kill() -> Any:
+        running = asyncio.ensure_future(backend.run(t, on_progress=lambda _p: started.set()))
+        while not started.is_set():
+            await asyncio.sleep(0.01)
+        for pid in before:
+            os.kill(pid, signal.SIGKILL)
+        return await running
+
+    with pytest.raises(WorkerLost):
+        loop.run(run_and_kill(), timeout=30)
+    problem = Problem(GridEnv.from_rows(["...", "...", "..."]), (0.5, 0.5), (2.5, 2.5))
+    result = loop.run(backend.run(task("astar", problem)), timeout=60)
+    assert result.status is Status.SOLVED
+    assert backend.healthy() and set(backend.pids).isdisjoint(before)
+
+
+class _StuckBackend:
+    """A backend whose worker never answers: exercises the hard cap, not a planner."""
+
+    def __init__(self) -> None:
+        self.cancelled: list[str] = []
+
+    async def run(self, task: Task, **_: Any) -> Any:
+        await asyncio.sleep(3600)
+
+    def cancel(self, task_id: str) -> None:
+        self.cancelled.append(task_id)
+
+
+def test_hard_cap_answers_timeout_and_cancels() -> None:
+    from schemas.requests import parse_request
+
+    state = type("State", (), {})()
+    state.settings = make_settings(hard_cap_grace_s=0.0)
+    state.backend = _StuckBackend()
+    request = parse_request(
+        {
+            "map": {"kind": "grid", "rows": ["..", ".."]},
+            "start": [0.5, 0.5],
+            "goal": [1.5, 1.5],
+            "algorithm": "astar",
+            "time_limit_s": 0.05,
+        }
+    )
+    with pytest.raises(ProblemError) as info:
+        asyncio.run(plan_now(state, request))
+    assert info.value.code == "TIMEOUT" and info.value.status == 422
+    assert len(state.backend.cancelled) == 1
