@@ -66,6 +66,7 @@ PROBLEMS = {"grid": grid_problem, "polygons": polygon_problem}
 
 
 def small_params(name: str) -> dict[str, object]:
+    """The warm-up parameters: enough for the budget and endpoint checks."""
     return dict(REGISTRY[name].warm_params)
 
 
@@ -80,7 +81,7 @@ def check_path(problem: Problem, result_path: np.ndarray) -> None:
 @pytest.mark.parametrize("name", NAMES)
 def test_path_is_valid(name: str, kind: str) -> None:
     problem = PROBLEMS[kind]()
-    result = run(name, problem, small_params(name), seed=3, budget=Budget(60.0))
+    result = run(name, problem, seed=3, budget=Budget(60.0))  # default parameters
     spec = REGISTRY[name]
     allowed = {Status.SOLVED, Status.LOCAL_MINIMUM} if spec.reactive else {Status.SOLVED}
     assert result.status in allowed, result.message
@@ -91,14 +92,14 @@ def test_path_is_valid(name: str, kind: str) -> None:
         straight = math.dist(problem.start, problem.goal)
         assert result.length is not None and result.length >= straight - 1e-9
     assert result.seed == 3
-    assert set(small_params(name)) <= set(result.params)
+    assert set(result.params) == set(build_params(spec.params).__dataclass_fields__)
 
 
 @pytest.mark.parametrize("name", NAMES)
 def test_same_seed_same_result(name: str) -> None:
     problem = grid_problem()
-    a = run(name, problem, small_params(name), seed=11)
-    b = run(name, problem, small_params(name), seed=11)
+    a = run(name, problem, seed=11)
+    b = run(name, problem, seed=11)
     assert a.status == b.status
     assert a.path is not None and b.path is not None
     assert np.array_equal(a.path, b.path)
