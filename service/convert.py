@@ -144,10 +144,7 @@ def jsonable(value: Any) -> Any:
         if value.dtype.kind == "f":
             if np.isfinite(value).all():
                 return value.tolist()
-            finite = np.isfinite(value)
-            return [
-                v if ok else None for v, ok in zip(value.tolist(), finite.tolist(), strict=True)
-            ]
+            return jsonable(value.tolist())  # floats one by one: NaN/inf → null
         if value.dtype.kind in "biu":
             return value.tolist()
         return [jsonable(v) for v in value.tolist()]
