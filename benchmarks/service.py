@@ -1,0 +1,137 @@
+"""POST /v1/plan latency over loopback vs the same planner called in-process.
+
+Compares: p50/p99 wall time of ``POST /v1/plan`` (A*, Moving AI random-64-64-10, its longest
+scenario line) against ``planners.runner.run`` on the same problem in this process. The server
+is ``python -m service`` started by this script on a free port with 2 workers; the client is
+``httpx`` over loopback, one request at a time. Target: p50 overhead <= 5 ms.
+
+    python benchmarks/service.py [--requests 500]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import httpx
+
+from planners.grid import GridEnv
+from planners.problem import Problem
+from planners.runner import run, warm_up
+
+ROOT = Path(__file__).resolve().parents[1]
+MOVINGAI = ROOT.parent / "shared" / "benchmarks" / "movingai"
+MAP = "random-64-64-10"
+
+
+def load_problem() -> tuple[list[str], tuple[float, float], tuple[float, float], float]:
+    lines = (MOVINGAI / f"{MAP}.map").read_text().splitlines()
+    rows = lines[lines.index("map") + 1 :]
+    scen = (MOVINGAI / f"{MAP}-even-1.scen").read_text().splitlines()[1:]
+    fields = max((line.split("\t") for line in scen), key=lambda f: float(f[8]))
+    sx, sy, gx, gy = (int(v) for v in fields[4:8])
+    h = len(rows)
+    start = (sx + 0.5, h - sy - 0.5)
+    goal = (gx + 0.5, h - gy - 0.5)
+    return rows, start, goal, float(fields[8])
+
+
+def percentile(samples: list[float], q: float) -> float:
+    ordered = sorted(samples)
+    return ordered[min(len(ordered) - 1, round(q / 100 * (len(ordered) - 1)))]
+
+
+def free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def direct(problem: Problem, n: int) -> list[float]:
+    warm_up()
+    for _ in range(20):
+        run("astar", problem, seed=0)
+    times = []
+    for _ in range(n):
+        t0 = time.perf_counter()
+        run("astar", problem, seed=0)
+        times.append((time.perf_counter() - t0) * 1000)
+    return times
+
+
+def over_http(body: dict[str, object], n: int, access_log: bool) -> list[float]:
+    port = free_port()
+    env = {
+        **os.environ,
+        "PLANNER_PORT": str(port),
+        "PLANNER_WORKERS": "2",
+        "PLANNER_ACCESS_LOG": "true" if access_log else "false",
+        "PLANNER_LOG_LEVEL": "warning",
+    }
+    server = subprocess.Popen([sys.executable, "-m", "service"], cwd=ROOT, env=env)
+    try:
+        with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30) as client:
+            deadline = time.monotonic() + 120
+            while True:
+                try:
+                    if client.get("/readyz").status_code == 200:
+                        break
+                except httpx.TransportError:
+                    pass
+                if time.monotonic() > deadline or server.poll() is not None:
+                    raise RuntimeError("the service did not start")
+                time.sleep(0.2)
+            payload = json.dumps(body).encode()
+            headers = {"content-type": "application/json"}
+            for _ in range(20):
+                client.post("/v1/plan", content=payload, headers=headers).raise_for_status()
+            times = []
+            for _ in range(n):
+                t0 = time.perf_counter()
+                r = client.post("/v1/plan", content=payload, headers=headers)
+                times.append((time.perf_counter() - t0) * 1000)
+                r.raise_for_status()
+            return times
+    finally:
+        server.terminate()
+        server.wait(timeout=30)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--requests", type=int, default=500)
+    parser.add_argument("--access-log", action="store_true", help="keep uvicorn's access log")
+    args = parser.parse_args()
+    rows, start, goal, optimum = load_problem()
+    problem = Problem(GridEnv.from_rows(rows), start, goal)
+    body = {
+        "map": {"kind": "grid", "rows": rows},
+        "start": list(start),
+        "goal": list(goal),
+        "algorithm": "astar",
+        "seed": 0,
+    }
+    print(f"map {MAP} ({len(rows)}x{len(rows[0])}), start {start}, goal {goal}, "
+          f"Moving AI optimum {optimum:.6f}; {args.requests} sequential requests")  # fmt: skip
+    result = run("astar", problem, seed=0)
+    print(f"A* length {result.length:.6f}")
+    local = direct(problem, args.requests)
+    remote = over_http(body, args.requests, args.access_log)
+    p50_l, p99_l = statistics.median(local), percentile(local, 99)
+    p50_r, p99_r = statistics.median(remote), percentile(remote, 99)
+    print(f"in-process planners.runner.run : p50 {p50_l:7.3f} ms   p99 {p99_l:7.3f} ms")
+    print(f"POST /v1/plan over loopback    : p50 {p50_r:7.3f} ms   p99 {p99_r:7.3f} ms")
+    overhead = p50_r - p50_l
+    verdict = "meets" if overhead <= 5.0 else "MISSES"
+    print(f"p50 overhead {overhead:.3f} ms (ratio {p50_r / p50_l:.2f}x); {verdict} the 5 ms target")
+
+
+if __name__ == "__main__":
+    main()
