@@ -359,6 +359,8 @@ class JobManager:
     # -- progress and events --------------------------------------------------------------
 
     def _on_progress(self, live: _Live, progress: Progress) -> None:
+        if live.record.cancel_requested:  # a cancel that raced the submission: say it again
+            self.backend.cancel(live.record.id)
         if live.record.state is not JobState.RUNNING:
             return
         live.record.progress = {

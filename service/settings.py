@@ -63,6 +63,8 @@ class Settings(BaseSettings):
 
     # -- jobs (issue 6) -----------------------------------------------------------------
     max_job_time_s: float = Field(default=600.0, gt=0, description="Largest time_limit_s of a job.")
-    max_queue: int = Field(default=64, ge=1, description="Jobs queued or running at once.")
+    max_queue: int = Field(
+        default=64, ge=1, description="Plans waiting for a pool slot (jobs and /v1/plan); then 503."
+    )
     job_ttl_s: float = Field(default=3600.0, gt=0, description="Seconds a finished job is kept.")
     db: str = Field(default="./data/jobs.sqlite3", description="SQLite job store file.")
