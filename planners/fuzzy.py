@@ -128,7 +128,7 @@ class FdtApfParams(FuzzyCommon):
         ge=0.0,
     )
     visit_penalty: float = param(
-        10.0,
+        30.0,
         doc="Added to a cell's value per visit, so the agent climbs out of basins (units of A).",
         ge=0.0,
     )
@@ -174,25 +174,103 @@ def attraction(env: GridEnv, goal: tuple[float, float], k_a: float) -> np.ndarra
     return np.asarray(k_a * np.hypot(x[None, :] - goal[0], y[:, None] - goal[1]))
 
 
+@njit(cache=True)
+def _lower_envelope(f: np.ndarray, out: np.ndarray, v: np.ndarray, z: np.ndarray) -> None:
+    """``out[q] = min_p (q − p)² + f[p]`` (Felzenszwalb-Huttenlocher; ``f`` may hold inf)."""
+    n = f.shape[0]
+    k = -1
+    for q in range(n):
+        if f[q] == np.inf:
+            continue
+        if k < 0:
+            k = 0
+            v[0] = q
+            z[0] = -np.inf
+            z[1] = np.inf
+            continue
+        while True:
+            p = v[k]
+            s = ((f[q] + q * q) - (f[p] + p * p)) / (2.0 * (q - p))
+            if s <= z[k] and k > 0:
+                k -= 1
+            else:
+                break
+        if s <= z[k]:  # k == 0 and q dominates p everywhere
+            v[0] = q
+        else:
+            k += 1
+            v[k] = q
+            z[k] = s
+        z[k + 1] = np.inf
+    if k < 0:
+        out[:] = np.inf
+        return
+    k = 0
+    for q in range(n):
+        while z[k + 1] < q:
+            k += 1
+        out[q] = (q - v[k]) ** 2 + f[v[k]]
+
+
+@njit(cache=True)
+def _component_distance(labels: np.ndarray, label: int, out: np.ndarray) -> None:
+    """Squared distance (cells²) from every cell centre to the union of the cell squares
+    labelled ``label``, written to ``out``.
+
+    Strategy: the point of a square nearest to a cell centre is a corner, an edge midpoint or
+    the centre, all on the half-cell lattice, so the exact squared Euclidean transform of that
+    lattice, read at the centres, is the answer. Pass 1 runs along each row in cell steps
+    (``max(d − ½, 0)²`` to the nearest labelled cell), spread to the three lattice rows a
+    square covers; pass 2 is the 1-D lower envelope down each column of the lattice.
+    """
+    h, w = labels.shape
+    inf = np.inf
+    lattice = np.full((2 * h + 1, w), inf)
+    row_d = np.empty(w)
+    for r in range(h):
+        last = -1
+        for c in range(w):
+            if labels[r, c] == label:
+                last = c
+            row_d[c] = c - last if last >= 0 else inf
+        nxt = -1
+        any_cell = False
+        for c in range(w - 1, -1, -1):
+            if labels[r, c] == label:
+                nxt = c
+                any_cell = True
+            if nxt >= 0:
+                row_d[c] = min(row_d[c], nxt - c)
+        if not any_cell:
+            continue
+        for c in range(w):
+            d = max(row_d[c] - 0.5, 0.0)
+            g = d * d
+            for a in (2 * r, 2 * r + 1, 2 * r + 2):
+                if g < lattice[a, c]:
+                    lattice[a, c] = g
+    n = 2 * h + 1
+    column = np.empty(n)
+    env = np.empty(n)
+    v = np.empty(n, dtype=np.int64)
+    z = np.empty(n + 1)
+    for c in range(w):
+        for a in range(n):
+            column[a] = 4.0 * lattice[a, c]  # half-cell units
+        _lower_envelope(column, env, v, z)
+        for r in range(h):
+            out[r, c] = env[2 * r + 1] / 4.0
+
+
 def obstacle_distances(env: GridEnv) -> np.ndarray:
-    """``(n, H, W)``: for every obstacle n (8-connected component of blocked cells), the distance
-    in metres from each cell centre to the union of the obstacle's cell squares (0 inside)."""
+    """``(n, H, W)``: for every obstacle n (8-connected component of blocked cells), the exact
+    distance in metres from each cell centre to the union of the obstacle's cell squares."""
     labels, n = ndimage.label(env.blocked, structure=np.ones((3, 3), bool))
-    h, w = env.shape
-    out = np.empty((n, h, w))
-    # Half-cell lattice: point (2r + 1, 2c + 1) is the centre of cell (r, c); a closed cell
-    # square holds the 3x3 lattice points around its centre.
-    centres = np.zeros((2 * h + 1, 2 * w + 1), bool)
-    for k, window in enumerate(ndimage.find_objects(labels)):
-        rows, cols = window
-        centres[:] = False
-        centres[2 * rows.start + 1 : 2 * rows.stop : 2, 2 * cols.start + 1 : 2 * cols.stop : 2] = (
-            labels[window] == k + 1
-        )
-        squares = ndimage.binary_dilation(centres, structure=np.ones((3, 3), bool))
-        dist = ndimage.distance_transform_edt(~squares)
-        out[k] = dist[1::2, 1::2] * (env.resolution / 2.0)
-    return out
+    labels = np.ascontiguousarray(labels, dtype=np.int64)
+    out = np.empty((n, *env.shape))
+    for k in range(n):
+        _component_distance(labels, k + 1, out[k])
+    return np.sqrt(out) * env.resolution
 
 
 def environment_matrix(
