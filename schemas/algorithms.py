@@ -16,6 +16,7 @@ class AlgorithmInfo(BaseModel):
     citation: str
     any_angle: bool
     stochastic: bool
+    reactive: bool = Field(description="May end in LOCAL_MINIMUM instead of searching on.")
     params_schema: dict[str, Any] = Field(description="JSON schema of the params object.")
     defaults: dict[str, Any]
 

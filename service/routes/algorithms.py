@@ -30,6 +30,7 @@ def catalogue(settings: Settings) -> AlgorithmsResponse:
                 citation=spec.citation,
                 any_angle=spec.any_angle,
                 stochastic=spec.stochastic,
+                reactive=spec.reactive,
                 params_schema=model.model_json_schema(),
                 defaults=model().model_dump(),
             )

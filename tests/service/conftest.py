@@ -67,7 +67,8 @@ class LiveServer:
 
 
 @pytest.fixture(scope="module")
-def api() -> Iterator[httpx.Client]:
-    """A client of the started app (lifespan entered: pool warmed up)."""
-    with LiveServer(make_settings()) as client:
+def api(tmp_path_factory: pytest.TempPathFactory) -> Iterator[httpx.Client]:
+    """A client of the started app (lifespan entered: pool warmed up; job store in a temp dir)."""
+    db = tmp_path_factory.mktemp("store") / "jobs.sqlite3"
+    with LiveServer(make_settings(db=str(db))) as client:
         yield client

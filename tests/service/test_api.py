@@ -375,6 +375,11 @@ def test_algorithms_lists_every_planner_and_the_limits(api: Client) -> None:
         assert info["native_kind"] == spec.kind
         assert sorted(info["kinds"]) == ["grid", "polygons"] and info["kinds"][0] == spec.kind
         assert info["description"] == spec.description and info["citation"] == spec.citation
+        assert (info["any_angle"], info["stochastic"], info["reactive"]) == (
+            spec.any_angle,
+            spec.stochastic,
+            spec.reactive,
+        )
         assert info["defaults"] == as_dict(spec.params())
         props = info["params_schema"].get("properties", {})
         assert set(props) == set(info["defaults"])
