@@ -51,9 +51,13 @@ def params_model(cls: type) -> type[ParamsModel]:
             if value is not None
         }
         fields[name] = (kind, Field(default=f.default, description=spec.doc, **bounds))
-    doc = (cls.__doc__ or "").strip().splitlines()
+    lines = (cls.__doc__ or "").strip().splitlines()
+    doc = lines[0] if lines and not lines[0].startswith(f"{cls.__name__}(") else None
     model: type[ParamsModel] = create_model(
-        f"{cls.__name__}Model", __base__=ParamsModel, __doc__=doc[0] if doc else None, **fields
+        f"{cls.__name__}Model",
+        __base__=ParamsModel,
+        __doc__=doc or f"Parameters of {cls.__name__} (defaults and bounds from planners).",
+        **fields,
     )
     return model
 
