@@ -9,6 +9,9 @@ evaporation varies with time and clearance.
 Repairs (ALGORITHMS.md §3; eqs. (9)–(11), (16)–(17) were lost in extraction):
 - γ_ij, repaired: colliding edges are never candidates, so γ_ij = clip(clearance/safety_margin,
   γ_min, 1) penalises edges that graze obstacles instead;
+- γ_ij, our repair of that repair: the margin is capped by the clearance of the edge's own end
+  points, min(safety_margin, c_i, c_j), else a goal within safety_margin of an obstacle makes
+  every edge into T look obstructed and ants postpone T until nothing else is left;
 - η'_ij = γ_ij / (d_ij + ω_j·d_jT), ω_j = M_current/M_max (reconstructed eq. (10)–(11));
 - ρ_ij(t) = min(ρ_max, ρ0·(1 + N_current/N_max)·(2 − γ_ij)) (reconstructed eq. (16)–(17));
 - "pheromone concentration 10, initial volatilisation 0.1, initial pheromone 0.004" are read as
@@ -43,7 +46,10 @@ class MaklinkClassicParams:
     Q: float = param(10.0, doc="Deposit constant Q: Δτ = Q / L_k, L_k in metres.", gt=0.0)
     tau0: float = param(0.004, doc="Initial pheromone τ0 on every edge.", gt=0.0)
     rho0: float = param(
-        0.1, doc="Evaporation rate ρ0 per iteration (1 − ρ0 persists).", gt=0.0, lt=1.0
+        0.1,
+        doc="Evaporation rate ρ0 per iteration, seed 003's volatilisation (1 − ρ0 persists).",
+        gt=0.0,
+        lt=1.0,
     )
     smooth: bool = param(False, doc="Drop path points whose neighbours see each other.")
 
@@ -146,7 +152,12 @@ def _colony(
         if not obstacles.is_empty:
             lines = shapely.linestrings(np.stack([nodes[i], nodes[j]], axis=1))
             clearance = shapely.distance(lines, obstacles)
-            g = np.clip(clearance / params.safety_margin, params.gamma_min, 1.0)
+            # An edge answers only for passing closer than its own end points (T beside a
+            # shelf must not make every edge into T look obstructed).
+            own = shapely.distance(shapely.points(nodes), obstacles)
+            scale = np.minimum(params.safety_margin, np.minimum(own[i], own[j]))
+            ratio = np.divide(clearance, scale, out=np.ones_like(clearance), where=scale > 0)
+            g = np.clip(ratio, params.gamma_min, 1.0)
             gamma[i, j] = gamma[j, i] = g
     else:
         e = network.edges

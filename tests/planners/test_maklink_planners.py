@@ -4,6 +4,8 @@ reproducibility, lower bounds, map-kind conversion and the paper's factory exper
 from __future__ import annotations
 
 import json
+import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -246,3 +248,23 @@ def test_factory_improved_is_near_optimal(
     assert np.mean(factory_runs[(NAMES[1], False)]) <= 1.10 * optimum
     assert np.mean(factory_runs[(NAMES[1], True)]) <= 1.02 * optimum
     assert min(min(v) for v in factory_runs.values()) >= optimum - 1e-9
+
+
+@pytest.mark.parametrize("name", ["astar", "theta_star", "visibility_graph"])
+def test_factory_map_works_with_the_exact_planners(name: str, optimum: float) -> None:
+    """The same polygon map is rasterised for grid planners, so every algorithm compares on it."""
+    problem = replace(factory_problem(), raster_resolution=0.5)
+    result = run(name, problem, seed=0)
+    assert result.status is Status.SOLVED and result.path is not None
+    assert problem.env.path_free(result.path)
+    assert result.length is not None and result.length >= optimum - 1e-9
+
+
+def test_goal_beside_an_obstacle_is_not_postponed() -> None:
+    """S and T on obstacle corners: edges into T touch the obstacle only where T does, so the
+    ants go S → one link midpoint → T (the best route through the MAKLINK nodes)."""
+    env = PolygonEnv.from_spec([[[3, 3], [6, 3], [6, 6], [3, 6]]], bounds=[0, 0, 10, 10])
+    best = math.dist((3, 3), (1.5, 8)) + math.dist((1.5, 8), (6, 6))
+    for seed in range(5):
+        result = run("aco_maklink", Problem(env, (3, 3), (6, 6)), seed=seed)
+        assert result.length == pytest.approx(best, rel=1e-12)
