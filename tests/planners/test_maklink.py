@@ -10,6 +10,8 @@ import pytest
 import shapely
 from shapely.geometry import LineString, Polygon, box
 
+from planners.convert import grid_to_polygons
+from planners.grid import GridEnv
 from planners.maklink import Maklink, build_maklink, convex_workspace
 from planners.polygons import PolygonEnv
 from planners.problem import InvalidInput
@@ -189,3 +191,26 @@ def test_invalid_obstacles_name_their_index(bad: object, needle: str) -> None:
         build_maklink(env)
     assert info.value.field == "map.obstacles.1"
     assert "Obstacle 1" in str(info.value)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("seed", range(200))
+def test_invariants_on_many_random_maps(seed: int) -> None:
+    maklink = build_maklink(random_env(1000 + seed))
+    test_every_region_is_convex(maklink)
+    test_regions_tile_free_space(maklink)
+    test_links_stay_in_free_space_and_never_cross(maklink)
+    test_each_link_separates_two_regions_and_is_needed(maklink)
+    test_every_network_edge_is_collision_free(maklink)
+
+
+def test_invariants_on_blocked_cell_polygons() -> None:
+    """Grid maps reach these planners as unions of cell squares (collinear runs, pinch points)."""
+    gen = np.random.default_rng(7)
+    for _ in range(5):
+        grid = GridEnv(gen.random((12, 15)) < 0.08, 0.5, (1.0, -2.0))
+        maklink = build_maklink(grid_to_polygons(grid))
+        test_every_region_is_convex(maklink)
+        test_regions_tile_free_space(maklink)
+        test_links_stay_in_free_space_and_never_cross(maklink)
+        test_each_link_separates_two_regions_and_is_needed(maklink)
