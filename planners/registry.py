@@ -11,6 +11,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from planners import aco_maklink, fuzzy, search, visibility
+from planners.aco import classic as aco_classic
+from planners.aco import hybrid as aco_hybrid
 from planners.params import NoParams
 from planners.problem import PlanResult
 
@@ -118,5 +120,28 @@ REGISTRY: dict[str, PlannerSpec] = {
         "decision trees and potential field. IJECE 6(1) (seed 001_d48d1542b73ab44c).",
         reactive=True,
         warm_params={"max_steps": 50},
+    ),
+    "aco": PlannerSpec(
+        aco_classic.plan,
+        aco_classic.AcoParams,
+        "grid",
+        "Seed 002's classic ant algorithm on the grid: pheromone per cell, tabu list, roulette "
+        "wheel on tau^alpha * eta^beta with eta = 1/d(cell, goal).",
+        "The Ant Algorithm for Solving Robot Path Planning Problem "
+        "(seed 002_1280895f1335535f).",
+        stochastic=True,
+        warm_params={"ants": 2, "iterations": 2},
+    ),
+    "aco_hybrid": PlannerSpec(
+        aco_hybrid.plan,
+        aco_hybrid.AcoHybridParams,
+        "grid",
+        "Seed 004's improved ant colony hybrid: initial pheromone, angle and potential-field "
+        "heuristic, PSO-style pheromone update, line-of-sight secondary optimisation.",
+        "Improved Ant Colony Hybrid Algorithm for Robot Path Planning "
+        "(seed 004_c1316c9a9b27baa1).",
+        any_angle=True,
+        stochastic=True,
+        warm_params={"ants": 2, "iterations": 2},
     ),
 }

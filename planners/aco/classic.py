@@ -1,0 +1,109 @@
+"""``aco`` – the classic ant algorithm on a grid.
+
+Seed 002: "The Ant Algorithm for Solving Robot Path Planning Problem" (free cells as nodes,
+pheromone per cell, tabu list, roulette wheel on ``τ^α · η^β``, ``τ ← ρ·τ + Σ Q/L_k``).
+Repairs (ALGORITHMS.md §2):
+- ``η_j = 1 / max(d(j, goal), r/2)``, not the printed ``1/d_ij`` (uniform on unit steps).
+- Seed 002's ``ρ`` is the persistence; the API's ``evaporation`` is ``1 − ρ``.
+- An ant at a dead end is discarded for the iteration (the seed does not say).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from planners.aco.core import ColonyRules, run_colony
+from planners.aco.lattice import ELITE, grid_result, lattice, trivial_result
+from planners.params import param
+from planners.problem import Budget, PlanResult, Problem
+
+
+@dataclass(frozen=True)
+class AcoParams:
+    ants: int = param(20, doc="Ants per iteration (seed 002: m).", ge=1, le=1000)
+    iterations: int = param(100, doc="Colony iterations (seed 002: nc_max).", ge=1, le=10000)
+    alpha: float = param(1.0, doc="Pheromone exponent α (seed 002: α).", ge=0.0, le=20.0)
+    beta: float = param(
+        5.0, doc="Heuristic exponent β on η = 1/d(j, goal) (seed 002: β).", ge=0.0, le=20.0
+    )
+    evaporation: float = param(
+        0.1,
+        doc="Evaporation rate per iteration, 1 − ρ of seed 002 (ρ = persistence).",
+        gt=0.0,
+        le=1.0,
+    )
+    Q: float = param(
+        1.0,
+        doc="Deposit constant Q: each cell of ant k's path gains Q/L_k (L_k in metres).",
+        gt=0.0,
+        le=1e6,
+    )
+    tau0: float = param(
+        1.0, doc="Initial pheromone per cell, τ(0) = C of seed 002.", gt=0.0, le=1e6
+    )
+    pheromone: str = param(
+        "cell",
+        doc="Where pheromone lives: 'cell' (seed 002: τ of grid (i, j)) or 'edge' (per "
+        "directed move).",
+        choices=("cell", "edge"),
+    )
+    smooth: bool = param(
+        False,
+        doc="Apply line-of-sight secondary optimisation to the best "
+        "path (off: the raw grid path is returned).",
+    )
+
+
+def classic_rules(
+    lat_goal_distance: np.ndarray,
+    targets: np.ndarray,
+    valid: np.ndarray,
+    resolution: float,
+    params: AcoParams,
+) -> ColonyRules:
+    """Hooks of the classic colony: η_j^β of the target cell, no turn or field factor."""
+    eta = 1.0 / np.maximum(lat_goal_distance, resolution / 2.0)
+    heuristic = np.where(valid, eta[targets] ** params.beta, 0.0)
+    slots = targets.shape[1]
+    q = params.Q
+
+    def deposit(
+        lengths: np.ndarray, turns: np.ndarray, k: int, rng: np.random.Generator
+    ) -> np.ndarray:
+        return q / lengths
+
+    return ColonyRules(
+        initial_pheromone=np.full(
+            targets.shape if params.pheromone == "edge" else targets.shape[0], params.tau0
+        ),
+        heuristic=heuristic,
+        turn_weight=np.ones((slots + 1, slots)),
+        field=np.zeros(targets.shape),
+        field_gain=lambda k: 0.0,
+        deposit=deposit,
+    )
+
+
+def plan(
+    problem: Problem, params: AcoParams, *, rng: np.random.Generator, budget: Budget
+) -> PlanResult:
+    lat = lattice(problem)
+    if lat.graph.start == lat.graph.goal:
+        return trivial_result(lat)
+    rules = classic_rules(
+        lat.goal_distance(), lat.targets(), lat.graph.neighbours >= 0, lat.env.resolution, params
+    )
+    run = run_colony(
+        lat.graph,
+        rules,
+        ants=params.ants,
+        iterations=params.iterations,
+        alpha=params.alpha,
+        evaporation=params.evaporation,
+        rng=rng,
+        budget=budget,
+        elite_size=ELITE if params.smooth else 1,
+    )
+    return grid_result(lat, run, smooth=params.smooth, iterations=params.iterations)
