@@ -353,7 +353,7 @@ def walk(
     far (cell units). Returns a kernel code (RUNNING after ``chunk`` moves).
     """
     looks = np.empty(5)
-    work = np.empty(25)
+    work = np.empty(5)
     row = state[S_ROW]
     col = state[S_COL]
     heading = state[S_HEADING]

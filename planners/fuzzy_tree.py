@@ -88,24 +88,38 @@ def logistic(d: float, softness: float) -> float:
 
 
 @njit(cache=True)
+def _less(
+    ai: float, aj: float, mi: tuple[float, float, float], mj: tuple[float, float, float], s: float
+) -> float:
+    lower = mi[0] * (mj[1] + mj[2]) + mi[1] * mj[2]
+    same = mi[0] * mj[0] + mi[1] * mj[1] + mi[2] * mj[2]
+    return lower + same * logistic(aj - ai, s)
+
+
+@njit(cache=True)
 def less(ai: float, aj: float, shape: TreeShape) -> float:
     """Fuzzy degree of ``A_i < A_j`` (see the module docstring)."""
-    si, mi, bi = input_memberships(ai, shape)
-    sj, mj, bj = input_memberships(aj, shape)
-    lower = si * (mj + bj) + mi * bj
-    same = si * sj + mi * mj + bi * bj
-    return lower + same * logistic(aj - ai, shape.softness)
+    mi = input_memberships(ai, shape)
+    mj = input_memberships(aj, shape)
+    return _less(ai, aj, mi, mj, shape.softness)
 
 
 @njit(cache=True)
 def leaf_degrees_into(a: np.ndarray, shape: TreeShape, w: np.ndarray) -> np.ndarray:
     """Firing degree of each of Fig. 5's five leaves for inputs A1..A5, written to ``w[:5]``
     (they sum to 1)."""
+    m = (
+        input_memberships(a[0], shape),
+        input_memberships(a[1], shape),
+        input_memberships(a[2], shape),
+        input_memberships(a[3], shape),
+        input_memberships(a[4], shape),
+    )
     rest = 1.0  # degree of having reached this branch (all earlier conditions false)
     for k in range(4):
         c = 1.0
         for j in range(k + 1, 5):
-            c *= less(a[k], a[j], shape)
+            c *= _less(a[k], a[j], m[k], m[j], shape.softness)
         w[k] = rest * c
         rest *= 1.0 - c
     w[4] = rest
@@ -118,70 +132,54 @@ def leaf_degrees(a: np.ndarray, shape: TreeShape) -> np.ndarray:
 
 
 @njit(cache=True)
-def _aggregate(u: float, c0: float, c1: float, c2: float, shape: TreeShape) -> float:
-    """Mamdani aggregation at ``u``: the max over the three sets of ``min(degree, set(u))``."""
-    neg, zero, pos = output_memberships(u, shape)
-    return max(min(c0, neg), min(c1, zero), min(c2, pos))
+def _overlap(lo: float, width: float, c_fall: float, c_rise: float) -> tuple[float, float]:
+    """Area and moment of ``max(min(c_fall, 1 − t), min(c_rise, t))`` over ``[lo, lo + width]``
+    (``t`` from 0 to 1 across it): one overlap of two neighbouring output sets.
+
+    Strategy: ``max(p, q) = p + q − min(p, q)``, and each of the three terms is a clipped
+    ramp or a clipped triangle with a closed-form area and first moment in ``t``.
+    """
+    if width <= 0.0:
+        return 0.0, 0.0
+    a = c_fall
+    b = c_rise
+    c = min(a, b, 0.5)
+    area_t = (a - 0.5 * a * a) + (b - 0.5 * b * b) - (c - c * c)
+    r = 1.0 - a
+    moment_fall = 0.5 * a * r * r + 1.0 / 6.0 - (0.5 * r * r - r * r * r / 3.0)
+    moment_rise = b * b * b / 3.0 + 0.5 * b * (1.0 - b * b)
+    moment_t = moment_fall + moment_rise - 0.5 * (c - c * c)  # the triangle is symmetric
+    return width * area_t, width * (lo * area_t + width * moment_t)
 
 
 @njit(cache=True)
-def centroid(c0: float, c1: float, c2: float, shape: TreeShape, work: np.ndarray) -> float:
+def centroid(c0: float, c1: float, c2: float, shape: TreeShape) -> float:
     """Exact centroid over [−1, 1] of the aggregate of Negative, Zero and Positive clipped at
-    degrees ``c0, c1, c2``; ``work`` is scratch space of at least 20 floats.
+    degrees ``c0, c1, c2`` (Mamdani max-min).
 
-    Strategy: the aggregate is linear between the sets' breakpoints, the crossings of
-    neighbouring ramps (at ∓output_zero) and the points where a ramp meets a clip level, so
-    two-point Gauss-Legendre on each piece (exact to degree 3, interior nodes only, so the
-    jumps of crisp sets do no harm) integrates the area and the moment exactly.
+    Strategy: the aggregate is constant on the three plateaus and piecewise linear in the two
+    overlaps, so area and moment are closed-form sums (``_overlap``).
     """
     z = shape.output_zero
     g = shape.output_shoulder
-    pts = work
-    pts[0] = -1.0
-    pts[1] = 1.0
-    pts[2] = -z - g
-    pts[3] = -z + g
-    pts[4] = z - g
-    pts[5] = z + g
-    pts[6] = -z
-    pts[7] = z
-    n = 8
-    for c in (float(c0), float(c1), float(c2)):
-        for lo in (-z - g, z - g):
-            pts[n] = lo + 2.0 * g * c  # a rising ramp (Zero at -z, Positive at +z) meets c
-            pts[n + 1] = lo + 2.0 * g * (1.0 - c)  # a falling ramp (Negative, Zero) meets c
-            n += 2
-    for i in range(1, n):  # insertion sort: 20 points
-        v = pts[i]
-        j = i - 1
-        while j >= 0 and pts[j] > v:
-            pts[j + 1] = pts[j]
-            j -= 1
-        pts[j + 1] = v
-    half = 0.5 / math.sqrt(3.0)
-    area = 0.0
-    moment = 0.0
-    for i in range(n - 1):
-        a = max(-1.0, pts[i])
-        width = min(1.0, pts[i + 1]) - a
-        if width <= 0.0:
-            continue
-        for t in (0.5 - half, 0.5 + half):
-            u = a + t * width
-            m = _aggregate(u, c0, c1, c2, shape) * 0.5 * width
-            area += m
-            moment += u * m
+    outer = 1.0 - z - g  # length of each outer plateau
+    area = (c0 + c2) * outer + c1 * 2.0 * (z - g)
+    moment = (c2 - c0) * 0.5 * (1.0 - (z + g) ** 2)  # the Zero plateau is symmetric
+    a_left, m_left = _overlap(-z - g, 2.0 * g, c0, c1)
+    a_right, m_right = _overlap(z - g, 2.0 * g, c1, c2)
+    area += a_left + a_right
+    moment += m_left + m_right
     return moment / area if area > 0.0 else 0.0
 
 
 @njit(cache=True)
-def defuzzify_into(w: np.ndarray, shape: TreeShape, work: np.ndarray) -> tuple[float, float]:
+def defuzzify(w: np.ndarray, shape: TreeShape) -> tuple[float, float]:
     """Mamdani max-min aggregation of the leaves' x and y sets, then the centroid of each.
 
     The max over leaves of ``min(w_k, set_k(u))`` is the max over the three sets of
     ``min(W_set, set(u))``, ``W_set`` the largest degree among the leaves naming that set.
     """
-    x0 = x1 = x2 = y0 = y1 = y2 = 0.0
+    x0 = x1 = x2 = y1 = y2 = 0.0
     for k in range(5):
         if LEAF_X[k] == NEGATIVE:
             x0 = max(x0, w[k])
@@ -189,31 +187,23 @@ def defuzzify_into(w: np.ndarray, shape: TreeShape, work: np.ndarray) -> tuple[f
             x1 = max(x1, w[k])
         else:
             x2 = max(x2, w[k])
-        if LEAF_Y[k] == NEGATIVE:
-            y0 = max(y0, w[k])
-        elif LEAF_Y[k] == ZERO:
+        if LEAF_Y[k] == ZERO:  # no leaf points backwards (Negative y)
             y1 = max(y1, w[k])
         else:
             y2 = max(y2, w[k])
-    return centroid(x0, x1, x2, shape, work), centroid(y0, y1, y2, shape, work)
+    return centroid(x0, x1, x2, shape), centroid(0.0, y1, y2, shape)
 
 
 @njit(cache=True)
-def defuzzify(w: np.ndarray, shape: TreeShape) -> tuple[float, float]:
-    return defuzzify_into(w, shape, np.empty(20))
-
-
-@njit(cache=True)
-def decide_into(a: np.ndarray, shape: TreeShape, work: np.ndarray) -> tuple[float, float]:
-    """``decide`` with caller-provided scratch space (``work``: at least 25 floats)."""
-    w = leaf_degrees_into(a, shape, work[20:25])
-    return defuzzify_into(w, shape, work[:20])
+def decide_into(a: np.ndarray, shape: TreeShape, w: np.ndarray) -> tuple[float, float]:
+    """``decide`` with the caller's buffer ``w`` (5 floats) for the leaf degrees."""
+    return defuzzify(leaf_degrees_into(a, shape, w), shape)
 
 
 @njit(cache=True)
 def decide(a: np.ndarray, shape: TreeShape) -> tuple[float, float]:
     """Fuzzify → tree → aggregate → defuzzify: the agent-frame direction ``(x, y)``."""
-    return decide_into(a, shape, np.empty(25))
+    return decide_into(a, shape, np.empty(5))
 
 
 @njit(cache=True)

@@ -174,28 +174,30 @@ def test_leaf_degrees_are_products_along_branches() -> None:
 
 
 def test_centroid_exact_values() -> None:
-    work = np.empty(20)
     # Negative alone: 1 on [−1, −0.5], ramp to 0 at −0.3. Area 0.6, moment −0.4183…
-    assert centroid(1.0, 0.0, 0.0, DEFAULT, work) == pytest.approx(-0.418333333333 / 0.6)
-    assert centroid(0.0, 0.0, 1.0, DEFAULT, work) == pytest.approx(0.418333333333 / 0.6)
-    assert centroid(0.0, 1.0, 0.0, DEFAULT, work) == pytest.approx(0.0, abs=1e-12)
+    assert centroid(1.0, 0.0, 0.0, DEFAULT) == pytest.approx(-0.418333333333 / 0.6)
+    assert centroid(0.0, 0.0, 1.0, DEFAULT) == pytest.approx(0.418333333333 / 0.6)
+    assert centroid(0.0, 1.0, 0.0, DEFAULT) == pytest.approx(0.0, abs=1e-12)
     crisp_out = TreeShape(output_shoulder=0.0)
     # Half of Negative and half of Zero, crisp: uniform 0.5 on [−1, 0.4].
-    assert centroid(0.5, 0.5, 0.0, crisp_out, work) == pytest.approx(-0.3)
+    assert centroid(0.5, 0.5, 0.0, crisp_out) == pytest.approx(-0.3)
     # Clipped: Negative at 0.5 and Positive at 1 (crisp): areas 0.3 and 0.6.
-    assert centroid(0.5, 0.0, 1.0, crisp_out, work) == pytest.approx(
+    assert centroid(0.5, 0.0, 1.0, crisp_out) == pytest.approx(
         (0.5 * -0.7 * 0.6 + 1.0 * 0.7 * 0.6) / (0.5 * 0.6 + 0.6)
     )
 
 
-def test_centroid_matches_fine_sampling() -> None:
-    u = np.linspace(-1, 1, 200001)
+@pytest.mark.parametrize(
+    "shape", [DEFAULT, TreeShape(output_zero=0.5, output_shoulder=0.3), TreeShape(output_zero=0.2)]
+)
+def test_centroid_matches_fine_sampling(shape: TreeShape) -> None:
+    u = np.linspace(-1, 1, 8001)
+    sets = np.array([output_memberships(x, shape) for x in u])
     rng = np.random.default_rng(4)
-    for c in rng.uniform(0, 1, (20, 3)):
-        sets = np.array([output_memberships(x, DEFAULT) for x in u[::50]])
+    for c in [*rng.uniform(0, 1, (20, 3)), (1.0, 0.0, 0.0), (0.2, 0.9, 0.0), (0.0, 0.3, 0.3)]:
         mu = np.max(np.minimum(sets, c), axis=1)
-        approx = float((u[::50] * mu).sum() / mu.sum())
-        assert centroid(*c, DEFAULT, np.empty(20)) == pytest.approx(approx, abs=2e-4)
+        approx = float((u * mu).sum() / mu.sum())
+        assert centroid(*c, shape) == pytest.approx(approx, abs=2e-4)
 
 
 def test_defuzzify_symmetry_and_soft_blend() -> None:
