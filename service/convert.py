@@ -84,6 +84,15 @@ def check_limits(request: RequestBase, settings: Settings, *, time_cap_s: float)
         )
 
 
+def map_size(request: RequestBase) -> int:
+    """Grid cells or polygon vertices of the request's map (how costly it is to build)."""
+    m = request.map
+    if isinstance(m, GridMap):
+        h, w = m.shape
+        return h * w
+    return sum(len(polygon) for polygon in m.obstacles)
+
+
 def to_problem(request: RequestBase) -> Problem:
     """Build the planners' problem; raises ``InvalidInput`` naming the bad row or polygon."""
     m = request.map

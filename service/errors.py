@@ -162,16 +162,16 @@ def from_validation_errors(raw: Sequence[Any]) -> ProblemError:
         kind = str(err.get("type", "value_error"))
         loc = err.get("loc", ())
         message = str(err.get("msg", "Invalid value."))
+        ctx = err.get("ctx") or {}
         if kind == "json_invalid":
-            ctx = err.get("ctx") or {}
             pos = loc[1] if len(loc) > 1 else "?"
             error = ctx.get("error", "decode error")
             message = f"Request body is not valid JSON: {error} at character {pos}."
             errors.append(field_error("", message, kind))
             continue
         path = _field_path(loc)
-        if kind.startswith("union_tag") and "algorithm" in str(err.get("ctx", {})):
-            tag = (err.get("ctx") or {}).get("tag")
+        if kind.startswith("union_tag") and ctx.get("discriminator") == "'algorithm'":
+            tag = ctx.get("tag")
             if kind == "union_tag_invalid":
                 code = "INVALID_PLANNER"
                 message = f"Unknown algorithm {tag!r}; available: {sorted(REGISTRY)}."
@@ -182,7 +182,7 @@ def from_validation_errors(raw: Sequence[Any]) -> ProblemError:
         elif kind == "literal_error" and path == ["algorithm"]:
             code = "INVALID_PLANNER"
         elif kind == "union_tag_invalid" or kind == "union_tag_not_found":
-            discriminator = str((err.get("ctx") or {}).get("discriminator", "")).strip("'")
+            discriminator = str(ctx.get("discriminator", "")).strip("'")
             path = [*path, discriminator] if discriminator else path
         elif kind == "too_long" and code == "VALIDATION_ERROR":
             code = "LIMIT_EXCEEDED"

@@ -15,16 +15,23 @@ from typing import Any
 from planners.problem import PlanResult, Status
 from schemas.requests import RequestBase
 from service.backends.local import LocalBackend, WorkerLost
-from service.convert import failure_members, result_to_wire, to_task
+from service.convert import failure_members, map_size, result_to_wire, to_task
 from service.errors import ProblemError, from_status
 from service.settings import Settings
+
+OFF_LOOP_MAP_SIZE = 50_000  # grid cells or polygon vertices; bigger maps are built in a thread
 
 
 async def plan_now(app_state: Any, request: RequestBase) -> dict[str, Any]:
     """Plan ``request`` now; the wire result on success, else raise its ``ProblemError``."""
     settings: Settings = app_state.settings
     backend: LocalBackend = app_state.backend
-    task = to_task(request, settings, time_cap_s=settings.sync_time_limit_s)
+    if map_size(request) > OFF_LOOP_MAP_SIZE:  # parsing a big map must not stall the loop
+        task = await asyncio.to_thread(
+            to_task, request, settings, time_cap_s=settings.sync_time_limit_s
+        )
+    else:
+        task = to_task(request, settings, time_cap_s=settings.sync_time_limit_s)
     hard_cap = task.time_limit_s + settings.hard_cap_grace_s
     jobs = getattr(app_state, "jobs", None)  # shares the pool's slots and queue limit with jobs
 

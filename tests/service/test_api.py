@@ -409,3 +409,14 @@ def test_docs_and_openapi_render(api: Client) -> None:
     for name in REGISTRY:
         member = "".join(p.capitalize() for p in name.split("_")) + "Request"
         assert member in schemas
+
+
+def test_big_maps_are_built_off_the_event_loop(
+    api: Client, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import service.planning
+
+    monkeypatch.setattr(service.planning, "OFF_LOOP_MAP_SIZE", 0)  # every map counts as big
+    assert post(api, grid_request("astar")).status_code == 200
+    assert_problem(post(api, grid_request(start=[3.5, 0.5])), 422, "START_OCCUPIED")
+    assert_problem(post(api, _grid(rows=["..", "."])), 422, "VALIDATION_ERROR")

@@ -78,3 +78,18 @@ def test_problem_body_has_the_rfc9457_members_and_extensions() -> None:
     assert body["type"].endswith("/local-minimum") and body["instance"] == "/v1/plan"
     assert body["status"] == 422  # an extension never overrides a standard member
     assert body["path"] == [[0, 0]]
+
+
+def test_a_map_kind_named_like_the_discriminator_is_not_a_planner_error() -> None:
+    problem = from_validation_errors(
+        [
+            {
+                "type": "union_tag_invalid",
+                "loc": ("body", "astar", "map"),
+                "msg": "Input tag 'algorithm' found using 'kind' does not match",
+                "ctx": {"discriminator": "'kind'", "tag": "algorithm"},
+            }
+        ]
+    )
+    assert problem.code == "VALIDATION_ERROR"
+    assert problem.errors is not None and problem.errors[0]["field"] == "map.kind"
