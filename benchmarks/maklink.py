@@ -92,7 +92,10 @@ def factory_table(runs: int) -> None:
         f"(target < 20 ms); {len(maklink.links)} free links, {len(maklink.regions)} convex regions"
     )
     print(f"Visibility-graph optimum: {optimum:.2f} m")
-    print(f"Best path through MAKLINK nodes (bound for unsmoothed colonies): {bound:.2f} m")
+    print(
+        f"Shortest path turning only at MAKLINK nodes: {bound:.2f} m "
+        "(no colony path, smoothed or not, is shorter)"
+    )
     print()
     print(f"Seed 003 Table 1, {runs} runs each (seeds 0..{runs - 1}), paper's parameters:")
     header = (
