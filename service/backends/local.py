@@ -37,6 +37,7 @@ __all__ = ["LocalBackend", "Task", "WorkerLost"]
 log = logging.getLogger("service.backends.local")
 
 CANCEL_SLOTS = 4096  # tasks in flight at once (queued in the pool or running)
+CLOSE_TIMEOUT_S = 15.0  # how long close() waits for running planners to stop
 
 
 class WorkerLost(Exception):
@@ -74,6 +75,12 @@ class _Generation:
 
     def broken(self) -> bool:
         return bool(getattr(self.pool, "_broken", False))
+
+    def kill(self) -> None:
+        processes: dict[int, Any] = getattr(self.pool, "_processes", None) or {}
+        for process in list(processes.values()):
+            with contextlib.suppress(Exception):
+                process.kill()
 
     def close(self, *, wait: bool) -> None:
         self.stopping.set()
@@ -113,10 +120,18 @@ class LocalBackend:
         await asyncio.gather(*(asyncio.wrap_future(p) for p in pings))
 
     async def close(self) -> None:
+        """Stop running planners at their next budget check, then shut the pool down."""
         self._closed = True
         generation, self._generation = self._generation, None
-        if generation is not None:
-            await asyncio.to_thread(generation.close, wait=True)
+        for slot in self._slots.values():
+            self._cancel[slot] = 1
+        if generation is None:
+            return
+        try:
+            await asyncio.wait_for(asyncio.to_thread(generation.close, wait=True), CLOSE_TIMEOUT_S)
+        except TimeoutError:  # a planner that ignores its stop flag: end its process
+            log.warning("planning pool did not stop within %g s; killing it", CLOSE_TIMEOUT_S)
+            generation.kill()
 
     def healthy(self) -> bool:
         """The pool exists, is not shutting down and has not lost a worker."""
@@ -186,7 +201,10 @@ class LocalBackend:
                 await asyncio.to_thread(broken.close, wait=False)
             if self._closed:
                 raise RuntimeError("the planning pool is closed")
-            return self._new_generation()
+            generation = self._new_generation()
+            for _ in range(self.workers):  # start and warm the new workers now, not on demand
+                generation.pool.submit(worker.ping)
+            return generation
 
     def _take_slot(self, task_id: str) -> int:
         slot = self._free_slots.pop() if self._free_slots else -1

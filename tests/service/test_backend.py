@@ -175,3 +175,20 @@ def test_hard_cap_answers_timeout_and_cancels() -> None:
         asyncio.run(plan_now(state, request))
     assert info.value.code == "TIMEOUT" and info.value.status == 422
     assert len(state.backend.cancelled) == 1
+
+
+def test_close_stops_running_planners(loop: Loop) -> None:
+    own = LocalBackend(1, warm=False)
+    loop.run(own.start(), timeout=120)
+    started = threading.Event()
+
+    async def run_then_close() -> Any:
+        running = asyncio.ensure_future(own.run(long_task(), on_progress=lambda _p: started.set()))
+        while not started.is_set():
+            await asyncio.sleep(0.01)
+        await own.close()  # sets every running task's stop flag, then shuts down
+        return await running
+
+    result = loop.run(run_then_close(), timeout=60)
+    assert result.status is Status.CANCELLED
+    assert not own.healthy()
