@@ -135,7 +135,7 @@ def run_ours(
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--repeats", type=int, default=7)
+    parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--queries", type=int, default=20)
     args = parser.parse_args()
 
@@ -162,10 +162,12 @@ def main() -> None:
     theirs = json.loads(proc.stdout)
 
     def summary(name: str, b: list[float], q: list[float]) -> float:
-        total = float(np.median(np.add(b, q)))
+        totals = np.add(b, q)
+        total = float(np.median(totals))
         print(
             f"{name:<28} build {np.median(b) * 1e3:8.2f} ms   {len(queries)} queries "
-            f"{np.median(q) * 1e3:8.2f} ms   total {total * 1e3:8.2f} ms"
+            f"{np.median(q) * 1e3:8.2f} ms   total {total * 1e3:8.2f} ms "
+            f"(best {totals.min() * 1e3:.2f} ms)"
         )
         return total
 

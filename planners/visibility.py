@@ -45,11 +45,15 @@ class VisibilityGraph:
     before: np.ndarray  # (n, 2) ring neighbour before each corner (tangency test)
     after: np.ndarray  # (n, 2) ring neighbour after each corner
     tangent_only: np.ndarray  # (n,) bool: False at pinch points (no tangency filter)
-    edges: np.ndarray  # (E, 4) boundary edges of the free region: x0, y0, x1, y1
-    tol: float
+    index: EdgeIndex  # boundary edges of the free region, bucketed
     indptr: np.ndarray  # CSR adjacency among corners (both directions)
     indices: np.ndarray
     weights: np.ndarray
+
+    @property
+    def boundary_edges(self) -> np.ndarray:
+        """(E, 4) boundary edges of the free region: x0, y0, x1, y1."""
+        return self.index[0][:, :4]
 
     @property
     def edge_count(self) -> int:
@@ -57,23 +61,27 @@ class VisibilityGraph:
         return int(self.indices.shape[0]) // 2
 
     def segment_free(self, a: tuple[float, float], b: tuple[float, float]) -> bool:
-        scratch = np.empty(2 * self.edges.shape[0] + 2)
-        return bool(_segment_free(a[0], a[1], b[0], b[1], self.edges, self.tol, scratch))
+        """The exact closed-free-space test for one segment (no shortcut at its ends)."""
+        ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
+        return bool(_segment_free(ax, ay, bx, by, False, False, self.index, _scratch(self.index)))
 
     def shortest_path(
         self, start: tuple[float, float], goal: tuple[float, float]
     ) -> np.ndarray | None:
-        """The shortest path from ``start`` to ``goal`` as world points, or None if none exists.
-
-        Both points must lie in free space (the runner validates them).
-        """
+        """The shortest path from ``start`` to ``goal`` as world points, or None if none exists
+        (also when either point is not in free space)."""
         sx, sy = float(start[0]), float(start[1])
         gx, gy = float(goal[0]), float(goal[1])
-        if self.segment_free((sx, sy), (gx, gy)):
+        index, work = self.index, _scratch(self.index)
+        s_clear, s_free = _point_status(sx, sy, index, work[1])
+        g_clear, g_free = _point_status(gx, gy, index, work[1])
+        if not (s_free and g_free):
+            return None
+        if _segment_free(sx, sy, gx, gy, s_clear, g_clear, index, work):
             return np.array([[sx, sy], [gx, gy]])
-        args = (self.nodes, self.before, self.after, self.tangent_only, self.edges, self.tol)
-        from_start = _visible_from(sx, sy, *args)
-        to_goal = _visible_from(gx, gy, *args)
+        corners = (self.nodes, self.before, self.after, self.tangent_only)
+        from_start = _visible_from(sx, sy, s_clear, *corners, index, work)
+        to_goal = _visible_from(gx, gy, g_clear, *corners, index, work)
         order = _astar(
             self.indptr, self.indices, self.weights, self.nodes, from_start, to_goal, gx, gy
         )
@@ -92,18 +100,19 @@ def build(env: PolygonEnv, *, budget: Budget | None = None) -> VisibilityGraph |
     Returns the budget's status (TIMEOUT/CANCELLED) instead of a graph when it runs out.
     """
     tol = TOLERANCE * env.scale
-    edges, nodes, before, after, tangent_only = _corners(env.free, tol)
+    edges, nodes, before, after, tangent_only = _corners(env.free)
+    index = edge_index(edges, tol)
     n = nodes.shape[0]
     rows: list[np.ndarray] = []
     cols: list[np.ndarray] = []
     rows_per_chunk = max(1, _PAIRS_PER_CHUNK // max(n, 1))
+    work = _scratch(index)
     for i0 in range(0, n, rows_per_chunk):
         if budget is not None and (stop := budget.exhausted()) is not None:
             return stop
         i1 = min(n, i0 + rows_per_chunk)
-        visible = _visible_pairs(nodes, before, after, tangent_only, edges, tol, i0, i1)
-        r, c = np.nonzero(visible)
-        rows.append(r + i0)
+        r, c = _visible_pairs(nodes, before, after, tangent_only, index, work, i0, i1)
+        rows.append(r)
         cols.append(c)
     if budget is not None and (stop := budget.exhausted()) is not None:
         return stop
@@ -117,7 +126,7 @@ def build(env: PolygonEnv, *, budget: Budget | None = None) -> VisibilityGraph |
     np.cumsum(np.bincount(src, minlength=n), out=indptr[1:])
     weights = np.hypot(*(nodes[dst] - nodes[src]).T) if len(src) else np.zeros(0)
     return VisibilityGraph(
-        nodes, before, after, tangent_only, edges, tol, indptr, dst.astype(np.int64), weights
+        nodes, before, after, tangent_only, index, indptr, dst.astype(np.int64), weights
     )
 
 
@@ -144,20 +153,43 @@ def plan(
 # -- corners of the free region -----------------------------------------------------------
 
 
+def _ring_neighbours(ring_of: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Index of the previous and next vertex of each vertex within its (closed) ring."""
+    first = np.ones(len(ring_of), dtype=bool)
+    first[1:] = ring_of[1:] != ring_of[:-1]
+    starts = np.flatnonzero(first)
+    ends = np.append(starts[1:], len(ring_of)) - 1
+    ring_no = np.cumsum(first) - 1
+    idx = np.arange(len(ring_of))
+    is_last = np.zeros(len(ring_of), dtype=bool)
+    is_last[ends] = True
+    return np.where(first, ends[ring_no], idx - 1), np.where(is_last, starts[ring_no], idx + 1)
+
+
+def _turns(pts: np.ndarray, prev: np.ndarray, nxt: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Reflex (right turn, free space on the left) and straight-through vertices."""
+    u, v = pts - pts[prev], pts[nxt] - pts
+    cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
+    dot = u[:, 0] * v[:, 0] + u[:, 1] * v[:, 1]
+    eps = 1e-12 * np.hypot(*u.T) * np.hypot(*v.T)
+    return cross < -eps, (np.abs(cross) <= eps) & (dot > 0)
+
+
 def _corners(
-    free: shapely.Geometry, tol: float
+    free: shapely.Geometry,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Boundary edges and graph nodes of the free region.
 
     Strategy: orient every part (exterior counter-clockwise, holes clockwise) so free space is
     on the left of every ring, take all ring coordinates at once, and find each vertex's ring
     neighbours by shifting within its ring; a right turn is a reflex corner of free space.
+    Straight-through vertices are dropped from the edges (fewer, longer edges), except at
+    pinch points.
     """
     parts = shapely.get_parts(free)
     parts = parts[shapely.get_type_id(parts) == shapely.GeometryType.POLYGON]
     parts = shapely.orient_polygons(parts[~shapely.is_empty(parts)])
-    rings = shapely.get_rings(parts)
-    coords, ring_of = shapely.get_coordinates(rings, return_index=True)
+    coords, ring_of = shapely.get_coordinates(shapely.get_rings(parts), return_index=True)
     # Drop each ring's closing point and repeated consecutive points.
     last = np.ones(len(coords), dtype=bool)
     last[:-1] = ring_of[1:] != ring_of[:-1]
@@ -168,42 +200,67 @@ def _corners(
     if len(pts) == 0:
         empty2 = np.zeros((0, 2))
         return np.zeros((0, 4)), empty2, empty2, empty2, np.zeros(0, dtype=bool)
-    first = np.ones(len(pts), dtype=bool)
-    first[1:] = ring_of[1:] != ring_of[:-1]
-    starts = np.flatnonzero(first)
-    ends = np.append(starts[1:], len(pts)) - 1  # last index of each ring
-    ring_no = np.cumsum(first) - 1
-    idx = np.arange(len(pts))
-    prev_idx = np.where(first, ends[ring_no], idx - 1)
-    is_last = np.zeros(len(pts), dtype=bool)
-    is_last[ends] = True
-    next_idx = np.where(is_last, starts[ring_no], idx + 1)
-    before, after = pts[prev_idx], pts[next_idx]
-    edges = np.hstack([pts, after])
-
-    u, v = pts - before, after - pts
-    cross = u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]
-    norm = np.hypot(*u.T) * np.hypot(*v.T)
-    reflex = cross < -1e-12 * norm
     # Pinch points: positions the free region's rings visit more than once.
     _, inverse, counts = np.unique(pts, axis=0, return_inverse=True, return_counts=True)
-    inverse = inverse.reshape(-1)
-    pinch = counts[inverse] > 1
-    single = reflex & ~pinch
+    pinch = counts[inverse.reshape(-1)] > 1
+    prev, nxt = _ring_neighbours(ring_of)
+    _, straight = _turns(pts, prev, nxt)
+    keep = ~straight | pinch
+    pts, ring_of, pinch = pts[keep], ring_of[keep], pinch[keep]
+    prev, nxt = _ring_neighbours(ring_of)
+    reflex, _ = _turns(pts, prev, nxt)
+    edges = np.hstack([pts, pts[nxt]])
+
+    single = np.flatnonzero(reflex & ~pinch)
     pinch_idx = np.flatnonzero(pinch)
-    _, first_of = np.unique(inverse[pinch_idx], return_index=True)
-    pinch_pick = pinch_idx[first_of]
-    chosen = np.concatenate([np.flatnonzero(single), pinch_pick])
-    tangent_only = np.concatenate(
-        [np.ones(int(single.sum()), dtype=bool), np.zeros(len(pinch_pick), dtype=bool)]
-    )
+    _, first_of = np.unique(pts[pinch_idx], axis=0, return_index=True)
+    chosen = np.concatenate([single, pinch_idx[first_of]])
+    tangent_only = np.arange(len(chosen)) < len(single)
     return (
         np.ascontiguousarray(edges),
         np.ascontiguousarray(pts[chosen]),
-        np.ascontiguousarray(before[chosen]),
-        np.ascontiguousarray(after[chosen]),
+        np.ascontiguousarray(pts[prev[chosen]]),
+        np.ascontiguousarray(pts[nxt[chosen]]),
         tangent_only,
     )
+
+
+# -- bucketed edges ------------------------------------------------------------------------
+
+# (edges (E, 5): x0 y0 x1 y1 length, frame [ox, oy, cell size, tol], shape [nx, ny],
+#  cell_start, cell_edges)
+EdgeIndex = tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+
+
+def edge_index(edges: np.ndarray, tol: float) -> EdgeIndex:
+    """Bucket the edges in a uniform grid of about one cell per edge.
+
+    Each edge is entered in every cell its tolerance-widened supercover touches, so a segment
+    only meets the edges listed in the cells it passes through.
+    """
+    edges = np.column_stack([edges, np.hypot(edges[:, 2] - edges[:, 0], edges[:, 3] - edges[:, 1])])
+    if len(edges) == 0:
+        frame = np.array([0.0, 0.0, 1.0, tol])
+        return edges, frame, np.array([1, 1]), np.zeros(2, dtype=np.int64), np.zeros(0, np.int64)
+    xs, ys = edges[:, [0, 2]], edges[:, [1, 3]]
+    ox, oy = xs.min() - 2 * tol, ys.min() - 2 * tol
+    width, height = xs.max() + 2 * tol - ox, ys.max() + 2 * tol - oy
+    size = max(np.sqrt(width * height / len(edges)), width / 4096, height / 4096, 4 * tol)
+    nx, ny = int(np.ceil(width / size)), int(np.ceil(height / size))
+    frame = np.array([ox, oy, size, tol])
+    shape = np.array([nx, ny], dtype=np.int64)
+    counts = _register(edges, frame, shape, np.zeros(0, dtype=np.int64), np.zeros(0, np.int64))
+    cell_start = np.zeros(nx * ny + 1, dtype=np.int64)
+    np.cumsum(counts, out=cell_start[1:])
+    cell_edges = np.zeros(cell_start[-1], dtype=np.int64)
+    _register(edges, frame, shape, cell_start.copy(), cell_edges)
+    return edges, frame, shape, cell_start, cell_edges
+
+
+def _scratch(index: EdgeIndex) -> tuple[np.ndarray, np.ndarray]:
+    """Work arrays for the compiled tests: contact parameters and per-edge visit stamps."""
+    e = index[0].shape[0]
+    return np.empty(2 * e + 2), np.zeros(e + 1, dtype=np.int64)
 
 
 # -- compiled geometry ---------------------------------------------------------------------
@@ -215,89 +272,218 @@ def _orient(ax: float, ay: float, bx: float, by: float, cx: float, cy: float) ->
 
 
 @njit(cache=True)
-def _point_free(x: float, y: float, edges: np.ndarray, tol: float) -> bool:
-    """In the closed free region: on a boundary edge, or inside by the crossing-number rule."""
-    inside = False
-    tol2 = tol * tol
+def _column_rows(
+    ax: float, ay: float, bx: float, by: float, c: int, frame: np.ndarray, ny: int
+) -> tuple[int, int]:
+    """Rows of column ``c`` that the tolerance-widened segment a-b touches."""
+    ox, oy, size, tol = frame[0], frame[1], frame[2], frame[3]
+    lo_x, hi_x = min(ax, bx), max(ax, bx)
+    x0 = min(max(ox + c * size - tol, lo_x), hi_x)
+    x1 = min(max(ox + (c + 1) * size + tol, lo_x), hi_x)
+    if bx == ax:
+        y0, y1 = ay, by
+    else:
+        slope = (by - ay) / (bx - ax)
+        y0, y1 = ay + (x0 - ax) * slope, ay + (x1 - ax) * slope
+    r0 = int(np.floor((min(y0, y1) - tol - oy) / size))
+    r1 = int(np.floor((max(y0, y1) + tol - oy) / size))
+    return max(r0, 0), min(r1, ny - 1)
+
+
+@njit(cache=True)
+def _columns(ax: float, bx: float, frame: np.ndarray, nx: int) -> tuple[int, int, int]:
+    """First column, one past the last, and the step, walking from a towards b."""
+    ox, size, tol = frame[0], frame[2], frame[3]
+    c0 = min(max(int(np.floor((min(ax, bx) - tol - ox) / size)), 0), nx - 1)
+    c1 = min(max(int(np.floor((max(ax, bx) + tol - ox) / size)), 0), nx - 1)
+    if ax <= bx:
+        return c0, c1 + 1, 1
+    return c1, c0 - 1, -1
+
+
+@njit(cache=True)
+def _register(
+    edges: np.ndarray,
+    frame: np.ndarray,
+    shape: np.ndarray,
+    cursor: np.ndarray,
+    cell_edges: np.ndarray,
+) -> np.ndarray:
+    """Count (empty ``cursor``) or fill the edge lists of the cells each edge touches."""
+    nx, ny = shape[0], shape[1]
+    counts = np.zeros(nx * ny, dtype=np.int64)
+    fill = cursor.shape[0] > 0
     for k in range(edges.shape[0]):
         x0, y0, x1, y1 = edges[k, 0], edges[k, 1], edges[k, 2], edges[k, 3]
-        if (
-            min(x0, x1) - tol <= x <= max(x0, x1) + tol
-            and min(y0, y1) - tol <= y <= max(y0, y1) + tol
-        ):
-            dx, dy = x1 - x0, y1 - y0
-            t = ((x - x0) * dx + (y - y0) * dy) / (dx * dx + dy * dy)
-            t = min(1.0, max(0.0, t))
-            ex, ey = x0 + t * dx - x, y0 + t * dy - y
-            if ex * ex + ey * ey <= tol2:
-                return True
-        if (y0 > y) != (y1 > y):
-            if x < x0 + (y - y0) * (x1 - x0) / (y1 - y0):
+        c_from, c_to, step = _columns(x0, x1, frame, nx)
+        for c in range(c_from, c_to, step):
+            r0, r1 = _column_rows(x0, y0, x1, y1, c, frame, ny)
+            for r in range(r0, r1 + 1):
+                cell = r * nx + c
+                if fill:
+                    cell_edges[cursor[cell]] = k
+                    cursor[cell] += 1
+                counts[cell] += 1
+    return counts
+
+
+@njit(cache=True)
+def _near_edge(x: float, y: float, edges: np.ndarray, k: int, tol: float) -> bool:
+    x0, y0, x1, y1 = edges[k, 0], edges[k, 1], edges[k, 2], edges[k, 3]
+    if not (min(x0, x1) - tol <= x <= max(x0, x1) + tol):
+        return False
+    if not (min(y0, y1) - tol <= y <= max(y0, y1) + tol):
+        return False
+    dx, dy = x1 - x0, y1 - y0
+    t = min(1.0, max(0.0, ((x - x0) * dx + (y - y0) * dy) / (dx * dx + dy * dy)))
+    ex, ey = x0 + t * dx - x, y0 + t * dy - y
+    return bool(ex * ex + ey * ey <= tol * tol)
+
+
+@njit(cache=True)
+def _point_status(x: float, y: float, index: EdgeIndex, stamp: np.ndarray) -> tuple[bool, bool]:
+    """(strictly inside free space, in the closed free space) for one point.
+
+    On an edge: only the point's own cell can hold it. Inside: the crossing number of the
+    ray to +x, which meets only edges bucketed in the point's row of cells.
+    """
+    edges, frame, shape, cell_start, cell_edges = index
+    tol = frame[3]
+    nx, ny = shape[0], shape[1]
+    c = int(np.floor((x - frame[0]) / frame[2]))
+    r = int(np.floor((y - frame[1]) / frame[2]))
+    if not (0 <= r < ny) or c >= nx:
+        return False, False
+    c = max(c, 0)
+    cell = r * nx + c
+    for m in range(cell_start[cell], cell_start[cell + 1]):
+        if _near_edge(x, y, edges, cell_edges[m], tol):
+            return False, True
+    stamp[-1] += 1
+    mark = stamp[-1]
+    inside = False
+    for cc in range(c, nx):
+        cell = r * nx + cc
+        for m in range(cell_start[cell], cell_start[cell + 1]):
+            k = cell_edges[m]
+            if stamp[k] == mark:
+                continue
+            stamp[k] = mark
+            x0, y0, x1, y1 = edges[k, 0], edges[k, 1], edges[k, 2], edges[k, 3]
+            if (y0 > y) != (y1 > y) and x < x0 + (y - y0) * (x1 - x0) / (y1 - y0):
                 inside = not inside
-    return inside
+    return inside, inside
+
+
+@njit(cache=True)
+def _contact(
+    ax: float,
+    ay: float,
+    dx: float,
+    dy: float,
+    length: float,
+    edges: np.ndarray,
+    k: int,
+    tol: float,
+    ts: np.ndarray,
+    nb: int,
+) -> int:
+    """Record where segment a-(a+d) touches edge k (parameters in (0, 1) appended to ``ts``);
+    the new count, or -1 when the segment crosses the edge's interior transversally."""
+    x0, y0, x1, y1 = edges[k, 0], edges[k, 1], edges[k, 2], edges[k, 3]
+    # Signed distances of the edge's ends from the segment's line, and vice versa.
+    lim = tol * length
+    d0 = dx * (y0 - ay) - dy * (x0 - ax)
+    d1 = dx * (y1 - ay) - dy * (x1 - ax)
+    if (d0 > lim and d1 > lim) or (d0 < -lim and d1 < -lim):
+        return nb
+    ex, ey = x1 - x0, y1 - y0
+    elim = tol * edges[k, 4]
+    da = ex * (ay - y0) - ey * (ax - x0)
+    db = ex * (ay + dy - y0) - ey * (ax + dx - x0)
+    if (da > elim and db > elim) or (da < -elim and db < -elim):
+        return nb
+    on0, on1 = abs(d0) <= lim, abs(d1) <= lim
+    if not on0 and not on1:
+        if abs(da) > elim and abs(db) > elim:
+            return -1  # proper crossing of an edge interior
+        return nb  # a or b lies on the edge: a contact at an end of the segment
+    length2 = length * length
+    if on0:
+        t = ((x0 - ax) * dx + (y0 - ay) * dy) / length2
+        if 0.0 < t < 1.0:
+            ts[nb] = t
+            nb += 1
+    if on1:
+        t = ((x1 - ax) * dx + (y1 - ay) * dy) / length2
+        if 0.0 < t < 1.0:
+            ts[nb] = t
+            nb += 1
+    return nb
 
 
 @njit(cache=True)
 def _segment_free(
-    ax: float, ay: float, bx: float, by: float, edges: np.ndarray, tol: float, scratch: np.ndarray
+    ax: float,
+    ay: float,
+    bx: float,
+    by: float,
+    a_clear: bool,
+    b_clear: bool,
+    index: EdgeIndex,
+    work: tuple[np.ndarray, np.ndarray],
 ) -> bool:
-    """Is the segment a-b inside the closed free region bounded by ``edges``?
+    """Is the segment a-b inside the closed free region?
 
     A transversal crossing of an edge interior leaves free space at once. Otherwise the
     segment is cut at every point where it touches the boundary (edge end points on it,
-    collinear overlaps), and the midpoint of every piece is tested.
+    collinear overlaps) and each piece is wholly free or wholly blocked: the midpoint decides,
+    except for a piece that starts at a "clear" end (an end strictly inside free space, or a
+    corner left tangentially), which is free. Only the edges bucketed in the cells along the
+    segment are looked at, nearest to a first.
     """
+    edges, frame, shape, cell_start, cell_edges = index
+    ts, stamp = work
+    tol = frame[3]
     dx, dy = bx - ax, by - ay
     length2 = dx * dx + dy * dy
+    if length2 <= tol * tol:
+        return _point_status(ax, ay, index, stamp)[1]
     length = np.sqrt(length2)
-    if length <= tol:
-        return _point_free(ax, ay, edges, tol)
-    xmin, xmax = min(ax, bx) - tol, max(ax, bx) + tol
-    ymin, ymax = min(ay, by) - tol, max(ay, by) + tol
+    stamp[-1] += 1  # a fresh visit mark for this segment
+    mark = stamp[-1]
     nb = 0
-    for k in range(edges.shape[0]):
-        x0, y0, x1, y1 = edges[k, 0], edges[k, 1], edges[k, 2], edges[k, 3]
-        if max(x0, x1) < xmin or min(x0, x1) > xmax or max(y0, y1) < ymin or min(y0, y1) > ymax:
-            continue
-        d0 = _orient(ax, ay, bx, by, x0, y0) / length
-        d1 = _orient(ax, ay, bx, by, x1, y1) / length
-        if (d0 > tol and d1 > tol) or (d0 < -tol and d1 < -tol):
-            continue
-        elen = np.sqrt((x1 - x0) ** 2 + (y1 - y0) ** 2)
-        da = _orient(x0, y0, x1, y1, ax, ay) / elen
-        db = _orient(x0, y0, x1, y1, bx, by) / elen
-        if (da > tol and db > tol) or (da < -tol and db < -tol):
-            continue
-        on0 = abs(d0) <= tol
-        on1 = abs(d1) <= tol
-        if not on0 and not on1:
-            if abs(da) > tol and abs(db) > tol:
-                return False  # proper crossing of an edge interior
-            continue  # a or b lies on the edge: contact at an end of the segment
-        if on0:
-            t = ((x0 - ax) * dx + (y0 - ay) * dy) / length2
-            if 0.0 < t < 1.0:
-                scratch[nb] = t
-                nb += 1
-        if on1:
-            t = ((x1 - ax) * dx + (y1 - ay) * dy) / length2
-            if 0.0 < t < 1.0:
-                scratch[nb] = t
-                nb += 1
-    # Insertion sort: there are few contacts.
-    for i in range(1, nb):
-        key = scratch[i]
+    c_from, c_to, step = _columns(ax, bx, frame, shape[0])
+    up = ay <= by
+    for c in range(c_from, c_to, step):
+        r0, r1 = _column_rows(ax, ay, bx, by, c, frame, shape[1])
+        for rr in range(r1 - r0 + 1):
+            r = r0 + rr if up else r1 - rr  # nearest to a first: blocked segments stop early
+            cell = r * shape[0] + c
+            for m in range(cell_start[cell], cell_start[cell + 1]):
+                k = cell_edges[m]
+                if stamp[k] == mark:
+                    continue
+                stamp[k] = mark
+                nb = _contact(ax, ay, dx, dy, length, edges, k, tol, ts, nb)
+                if nb < 0:
+                    return False
+    if nb == 0 and (a_clear or b_clear):
+        return True
+    for i in range(1, nb):  # insertion sort: there are few contacts
+        key = ts[i]
         j = i - 1
-        while j >= 0 and scratch[j] > key:
-            scratch[j + 1] = scratch[j]
+        while j >= 0 and ts[j] > key:
+            ts[j + 1] = ts[j]
             j -= 1
-        scratch[j + 1] = key
+        ts[j + 1] = key
     lo = 0.0
     for i in range(nb + 1):
-        hi = scratch[i] if i < nb else 1.0
-        if (hi - lo) * length > tol:
-            m = 0.5 * (lo + hi)
-            if not _point_free(ax + m * dx, ay + m * dy, edges, tol):
+        hi = ts[i] if i < nb else 1.0
+        clear = (i == 0 and a_clear) or (i == nb and b_clear)
+        if not clear and (hi - lo) * length > tol:
+            mid = 0.5 * (lo + hi)
+            if not _point_status(ax + mid * dx, ay + mid * dy, index, stamp)[1]:
                 return False
         lo = hi
     return True
@@ -307,11 +493,14 @@ def _segment_free(
 def _tangent(
     px: float, py: float, qx: float, qy: float, before: np.ndarray, after: np.ndarray, tol: float
 ) -> bool:
-    """Both ring neighbours of corner p lie on one side of the line p-q (or on it)."""
-    length = np.sqrt((qx - px) ** 2 + (qy - py) ** 2)
-    s1 = _orient(px, py, qx, qy, before[0], before[1]) / length
-    s2 = _orient(px, py, qx, qy, after[0], after[1]) / length
-    return not ((s1 > tol and s2 < -tol) or (s1 < -tol and s2 > tol))
+    """Both ring neighbours of corner p lie on one side of the line p-q (or within ``tol`` of
+    it). At a reflex corner this also means the segment leaves p into free space."""
+    dx, dy = qx - px, qy - py
+    c1 = dx * (before[1] - py) - dy * (before[0] - px)
+    c2 = dx * (after[1] - py) - dy * (after[0] - px)
+    if c1 * c2 >= 0.0:
+        return True
+    return bool(min(abs(c1), abs(c2)) <= tol * np.sqrt(dx * dx + dy * dy))
 
 
 @njit(cache=True)
@@ -320,15 +509,16 @@ def _visible_pairs(
     before: np.ndarray,
     after: np.ndarray,
     tangent_only: np.ndarray,
-    edges: np.ndarray,
-    tol: float,
+    index: EdgeIndex,
+    work: tuple[np.ndarray, np.ndarray],
     i0: int,
     i1: int,
-) -> np.ndarray:
-    """``out[i - i0, j]`` for ``i0 <= i < i1 < j``: corners i and j see each other, tangentially."""
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pairs ``i0 <= i < i1``, ``i < j`` of corners that see each other, tangentially."""
     n = nodes.shape[0]
-    out = np.zeros((i1 - i0, n), dtype=np.bool_)
-    scratch = np.empty(2 * edges.shape[0] + 2)
+    tol = index[1][3]
+    out_i = []
+    out_j = []
     for i in range(i0, i1):
         px, py = nodes[i, 0], nodes[i, 1]
         for j in range(i + 1, n):
@@ -339,25 +529,28 @@ def _visible_pairs(
                 continue
             if tangent_only[j] and not _tangent(qx, qy, px, py, before[j], after[j], tol):
                 continue
-            out[i - i0, j] = _segment_free(px, py, qx, qy, edges, tol, scratch)
-    return out
+            if _segment_free(px, py, qx, qy, tangent_only[i], tangent_only[j], index, work):
+                out_i.append(i)
+                out_j.append(j)
+    return np.array(out_i, dtype=np.int64), np.array(out_j, dtype=np.int64)
 
 
 @njit(cache=True)
 def _visible_from(
     sx: float,
     sy: float,
+    s_clear: bool,
     nodes: np.ndarray,
     before: np.ndarray,
     after: np.ndarray,
     tangent_only: np.ndarray,
-    edges: np.ndarray,
-    tol: float,
+    index: EdgeIndex,
+    work: tuple[np.ndarray, np.ndarray],
 ) -> np.ndarray:
-    """Distance from the point s to every corner it sees tangentially (inf elsewhere)."""
+    """Distance from the free point s to every corner it sees tangentially (inf elsewhere)."""
     n = nodes.shape[0]
+    tol = index[1][3]
     dist = np.full(n, np.inf)
-    scratch = np.empty(2 * edges.shape[0] + 2)
     for j in range(n):
         qx, qy = nodes[j, 0], nodes[j, 1]
         d = np.sqrt((qx - sx) ** 2 + (qy - sy) ** 2)
@@ -366,7 +559,7 @@ def _visible_from(
             continue
         if tangent_only[j] and not _tangent(qx, qy, sx, sy, before[j], after[j], tol):
             continue
-        if _segment_free(sx, sy, qx, qy, edges, tol, scratch):
+        if _segment_free(sx, sy, qx, qy, s_clear, tangent_only[j], index, work):
             dist[j] = d
     return dist
 

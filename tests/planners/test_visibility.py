@@ -339,7 +339,7 @@ def test_exact_segment_test_agrees_with_shapely(env_name: str) -> None:
     graph = build(env)
     assert isinstance(graph, VisibilityGraph)
     rng = np.random.default_rng(7)
-    verts = np.unique(graph.edges[:, :2], axis=0)
+    verts = np.unique(graph.boundary_edges[:, :2], axis=0)
     xmin, ymin, xmax, ymax = env.extent
     randoms = rng.uniform([xmin, ymin], [xmax, ymax], size=(60, 2))
     pts = np.vstack([verts, randoms])
