@@ -188,6 +188,8 @@ def from_validation_errors(raw: Sequence[Any]) -> ProblemError:
             code = "LIMIT_EXCEEDED"
         if not path and kind == "missing":
             message = "A JSON request body is required."
+        elif not path and isinstance(err.get("input"), bytes | bytearray):
+            message = "The request body must be JSON sent with Content-Type: application/json."
         elif path and "input" in err and kind != "missing" and not isinstance(err["input"], dict):
             value = _short(err["input"])
             if value is not None:

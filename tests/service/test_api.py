@@ -329,6 +329,14 @@ def test_local_minimum_carries_the_partial_path(api: Client) -> None:
     assert len(field) == len(trap) and len(field[0]) == len(trap[0])
 
 
+@pytest.mark.parametrize("content_type", [None, "text/plain", "application/x-www-form-urlencoded"])
+def test_body_must_be_sent_as_json(api: Client, content_type: str | None) -> None:
+    headers = {"content-type": content_type} if content_type else {}
+    r = api.post("/v1/plan", content=json.dumps(grid_request()), headers=headers)
+    doc = assert_problem(r, 422, "VALIDATION_ERROR")
+    assert "Content-Type: application/json" in doc["detail"]
+
+
 # -- byte limit (raw body, before parsing) -------------------------------------------------
 def test_body_over_the_byte_limit(api: Client) -> None:
     padding = " " * (TEST_LIMITS["max_body_bytes"] + 1)  # type: ignore[operator]
