@@ -76,6 +76,7 @@ class ColonyRun:
     convergence: Convergence
     stopped: Status | None  # budget status that ended the run early, if any
     elite: list[np.ndarray] = field(default_factory=list)  # shortest distinct walks, best first
+    pheromone: np.ndarray | None = None  # τ after the last update
 
 
 def run_colony(
@@ -174,6 +175,7 @@ def run_colony(
         history.truncated(done),
         stopped,
         [walk for _, walk in elite],
+        tau,
     )
 
 

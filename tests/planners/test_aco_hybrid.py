@@ -1,0 +1,163 @@
+"""``aco_hybrid`` (ALGORITHMS.md §4): hand-checked formulas (initial pheromone, angle factor,
+potential field, one deposit) and the seed maps over 20 fixed seeds."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from planners import runner
+from planners.aco import hybrid
+from planners.aco.core import run_colony
+from planners.aco.lattice import grid_lattice, lattice
+from planners.grid import GridEnv, motion_offsets
+from planners.problem import Budget, Motion, Status
+from tests.planners.test_aco import MAPS, check_history, seed_map
+
+# -- initial pheromone -----------------------------------------------------------------------
+
+
+def test_seed_initial_pheromone_as_printed() -> None:
+    # H = 2, W = 3: x = col + 0.5, y = H − row − 0.5; T·(|sin 2πx/W| + |sin 2πy/H|) + τ_floor.
+    tau = hybrid.initial_pheromone(
+        (2, 3), "seed", T=2.0, tau_floor=0.1, start=(0, 0), goal=(1, 2), sigma=1.0
+    )
+    corner = 2.0 * (math.sin(math.pi / 3) + 1.0) + 0.1  # x = 0.5 or 2.5, y = 1.5 or 0.5
+    middle = 2.0 * (0.0 + 1.0) + 0.1  # x = 1.5: sin(π) = 0
+    assert tau == pytest.approx(np.array([[corner, middle, corner], [corner, middle, corner]]))
+    assert corner == pytest.approx(3.8320508075688772)
+
+
+def test_corridor_initial_pheromone_is_gaussian_around_the_start_goal_segment() -> None:
+    # 3×3, start (2, 0) and goal (2, 2): the segment runs along y = 0.5 from x = 0.5 to 2.5.
+    tau = hybrid.initial_pheromone(
+        (3, 3), "corridor", T=1.0, tau_floor=0.1, start=(2, 0), goal=(2, 2), sigma=2.0
+    )
+    ring = [math.exp(-(d**2) / 8.0) + 0.1 for d in (2.0, 1.0, 0.0)]  # distances 2, 1, 0
+    assert tau == pytest.approx(np.array([[ring[0]] * 3, [ring[1]] * 3, [ring[2]] * 3]))
+    beyond = hybrid.initial_pheromone(
+        (1, 4), "corridor", T=1.0, tau_floor=0.1, start=(0, 0), goal=(0, 1), sigma=1.0
+    )  # past the goal end the distance is to the end point: 1 and 2 cells
+    assert beyond[0, 2:] == pytest.approx([math.exp(-0.5) + 0.1, math.exp(-2.0) + 0.1])
+
+
+def test_uniform_initial_pheromone() -> None:
+    tau = hybrid.initial_pheromone(
+        (2, 2), "uniform", T=1.5, tau_floor=0.25, start=(0, 0), goal=(1, 1), sigma=1.0
+    )
+    assert tau.tolist() == [[1.75, 1.75], [1.75, 1.75]]
+
+
+# -- angle factor ----------------------------------------------------------------------------
+
+
+def test_angle_factor_floors_turns_of_ninety_degrees_and_more() -> None:
+    table = hybrid.angle_factor(motion_offsets(Motion()), eps_turn=0.1)
+    # slots: N, E, S, W, NE, SE, SW, NW; row 0 = first move, row p + 1 = previous slot p
+    assert table[0].tolist() == [1.0] * 8
+    after_north = table[1]
+    assert after_north[0] == pytest.approx(1.0)  # straight on
+    assert after_north[4] == pytest.approx(math.sqrt(0.5))  # 45°: cos 45°
+    assert after_north[7] == pytest.approx(math.sqrt(0.5))
+    assert after_north[[1, 3]].tolist() == [0.1, 0.1]  # 90°: cos = 0 → ε_turn
+    assert after_north[[5, 6, 2]].tolist() == [0.1, 0.1, 0.1]  # 135° and reversing
+    after_ne = table[5]
+    assert after_ne[[0, 1]] == pytest.approx([math.sqrt(0.5)] * 2)
+    assert after_ne[5] == pytest.approx(0.1)  # NE then SE: 90°
+
+
+# -- potential field -------------------------------------------------------------------------
+
+
+def test_potential_field_vectors_on_a_tiny_map() -> None:
+    blocked = np.zeros((3, 4), dtype=bool)
+    blocked[1, 1] = True
+    force = hybrid.potential_field(blocked, (0, 3), k_a=1.0, k_r=1.0, D0=3.0)
+    # world axes (x right, y up), cell units; F_att = (goal_col − col, row − goal_row)
+    rep1 = 1.0 - 1.0 / 3.0  # D = 1: k_r (1/D − 1/D0)/D²
+    assert force[1, 2] == pytest.approx([1.0 + rep1, 1.0])  # obstacle to the west
+    assert force[2, 1] == pytest.approx([2.0, 2.0 - rep1])  # obstacle to the north
+    d = math.sqrt(5.0)
+    rep5 = (1.0 / d - 1.0 / 3.0) / 5.0
+    assert force[2, 3] == pytest.approx([2 * rep5 / d, 2.0 - rep5 / d])
+    assert force[0, 3] == pytest.approx([2 * rep5 / d, rep5 / d])  # at the goal: F_rep only
+    d = math.sqrt(2.0)
+    rep2 = (1.0 / d - 1.0 / 3.0) / 2.0
+    assert force[0, 0] == pytest.approx([3.0 - rep2 / d, rep2 / d])
+    short = hybrid.potential_field(blocked, (0, 3), k_a=1.0, k_r=1.0, D0=2.0)
+    assert short[2, 3] == pytest.approx([0.0, 2.0])  # D = √5 > D0: no repulsion
+
+
+def test_field_cosines_are_normalised_projections() -> None:
+    env = GridEnv.from_rows(["...", "..."])
+    lat = grid_lattice(env, Motion(), (1, 0), (1, 2))
+    force = hybrid.potential_field(env.blocked, (1, 2), k_a=1.0, k_r=1.0, D0=3.0)
+    cosines = hybrid.field_cosines(lat, force)
+    # max |F| is at the top-left cell, F = (2, −1) (goal below); at the start F = (2, 0): F̂ = 2/√5.
+    top = math.sqrt(5.0)
+    start = lat.graph.start
+    assert cosines[start, 1] == pytest.approx(2.0 / top)  # east, along F: cos θ2 = 1
+    assert cosines[start, 0] == pytest.approx(0.0)  # north, across F
+    assert cosines[start, 4] == pytest.approx(2.0 / top * math.sqrt(0.5))  # north-east
+    corner = 0  # node of cell (0, 0): F̂ = 1, cos θ2 to the east = 2/√5
+    assert cosines[corner, 1] == pytest.approx(2.0 / top)
+    assert cosines[corner, 2] == pytest.approx(1.0 / top)  # south, towards the goal row
+    assert cosines[corner, 0] == pytest.approx(-1.0 / top)  # north, against F
+
+
+# -- pheromone update ------------------------------------------------------------------------
+
+
+def test_one_hybrid_deposit_by_hand() -> None:
+    params = hybrid.AcoHybridParams(iterations=100)
+    lengths = np.array([10.0, 20.0])
+    turns = np.array([2, 5])
+    r = np.array([[0.5, 0.25], [1.0, 0.0]])  # r1, r2 per ant
+    delta = hybrid.pheromone_deposit(lengths, turns, 50, r, params)
+    omega = 0.9 - (0.9 - 0.4) * 0.5**2  # 0.775
+    best, mean = 10.0, 15.0
+    expected0 = omega / 10 + 1.5 * 0.5 * best / 10 + 1.5 * 1.0 * (mean - 10) / mean
+    expected0 += math.exp(-2 / 10) - 1
+    expected1 = omega / 20 + 1.5 * 0.25 * best / 20 + 0.0 + math.exp(-5 / 20) - 1
+    assert delta == pytest.approx([expected0, expected1])
+    assert delta == pytest.approx([1.1462307531, 0.0050507831])
+
+
+def test_pheromone_stays_within_bounds() -> None:
+    problem, _ = seed_map(MAPS[1])
+    params = hybrid.AcoHybridParams(ants=10, iterations=10, tau_min=0.05, tau_max=2.0)
+    lat = lattice(problem)
+    run = run_colony(
+        lat.graph, hybrid.hybrid_rules(lat, params), ants=10, iterations=10, alpha=1.0,
+        evaporation=0.3, rng=np.random.default_rng(1), budget=Budget(),
+    )  # fmt: skip
+    assert run.pheromone.min() >= 0.05 and run.pheromone.max() <= 2.0
+    assert run.pheromone.max() == 2.0  # the deposit saturates on the walks
+
+
+# -- the seed maps: 20 fixed seeds, default params ------------------------------------------
+
+
+@pytest.mark.parametrize("map_index", [0, 1])
+def test_raw_path_near_the_grid_optimum_and_smoothing_only_shortens(map_index: int) -> None:
+    problem, optimum = seed_map(MAPS[map_index])
+    near = 0
+    for seed in range(20):
+        result = runner.run("aco_hybrid", problem, seed=seed)
+        assert result.status is Status.SOLVED
+        check_history(result)
+        assert result.raw.length >= optimum - 1e-9
+        near += result.raw.length <= 1.05 * optimum
+        assert result.length <= result.raw.length + 1e-9
+        assert problem.env.path_free(result.path)
+    assert near >= 18
+
+
+@pytest.mark.parametrize("shape", ["seed", "corridor", "uniform"])
+def test_every_initial_pheromone_option_plans(shape: str) -> None:
+    problem, optimum = seed_map(MAPS[1])
+    result = runner.run("aco_hybrid", problem, {"initial_pheromone": shape}, seed=0)
+    assert result.status is Status.SOLVED and result.raw.length <= 1.1 * optimum
+    assert result.params["initial_pheromone"] == shape
