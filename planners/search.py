@@ -14,8 +14,9 @@ A. Felner, "Theta*: Any-Angle Path Planning on Grids", AAAI 2007. Not from the s
   cell sees the neighbour (the shared ``cells_visible``), the neighbour is relaxed from it.
 
 Strategy: the free cells live in a flat ``uint8`` array padded by one blocked ring, so a move
-is one index offset with no bounds test. Open is a binary heap over flat indices with lazy
-deletion (stale entries are skipped when popped). numba cannot read the clock, so the kernel is
+is one index offset with no bounds test; the same array holds each cell's search state. Open
+is a 4-ary heap of (f, h, flat index) with lazy deletion (stale entries are skipped when
+popped), grown by the driver when full. numba cannot read the clock, so the kernel is
 resumable: it runs at most ``chunk`` expansions per call with all its state in arrays, and the
 Python driver checks the budget between calls.
 """
@@ -262,7 +263,7 @@ def grid_search(
     h, w = env.shape
     width = w + 2
     padded = np.zeros((h + 2, width), dtype=np.uint8)  # the padding ring stays BLOCKED
-    padded[1:-1, 1:-1] = np.where(env.blocked, BLOCKED, UNSEEN)
+    padded[1:-1, 1:-1] = ~env.blocked  # True -> 1 == UNSEEN, False -> 0 == BLOCKED
     cell = padded.ravel()
     n = cell.shape[0]
     s = (start[0] + 1) * width + start[1] + 1
