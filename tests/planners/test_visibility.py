@@ -331,6 +331,35 @@ def test_matches_full_visibility_graph_on_random_maps(seed: int) -> None:
         assert metrics.length(path) == pytest.approx(expected, abs=1e-9)
 
 
+def random_cells_map(rng: np.random.Generator) -> PolygonEnv:
+    """Blocked unit squares as in the benchmark's grid_env: squares that touch only at a
+    corner leave the diagonal gap open (many pinch points)."""
+    cells = np.argwhere(rng.random((10, 12)) < 0.3)
+    squares = [[[x, y], [x + 1, y], [x + 1, y + 1], [x, y + 1]] for y, x in cells.tolist()]
+    return PolygonEnv.from_spec(squares, bounds=[0, 0, 12, 10])
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_matches_full_visibility_graph_on_random_cell_maps(seed: int) -> None:
+    rng = np.random.default_rng(1000 + seed)
+    env = random_cells_map(rng)
+    graph = build(env)
+    assert isinstance(graph, VisibilityGraph)
+    points = [tuple(p) for p in rng.uniform([0, 0], [12, 10], size=(40, 2)).tolist()]
+    points = [p for p in points if not env.occupied(p)][:8]
+    # Lattice points too: they sit on corners and edges, where the hard cases are.
+    lattice = rng.integers([0, 0], [13, 11], size=(8, 2)).astype(float)
+    points += [p for p in map(tuple, lattice.tolist()) if not env.occupied(p)]
+    for start, goal in zip(points[::2], points[1::2], strict=False):
+        expected = oracle_length(env, start, goal)
+        path = graph.shortest_path(start, goal)
+        if not math.isfinite(expected):
+            assert path is None
+            continue
+        assert path is not None and env.path_free(path)
+        assert metrics.length(path) == pytest.approx(expected, abs=1e-9)
+
+
 @pytest.mark.parametrize("env_name", ["grid_env", "overlap_poly_env", "poly_env"])
 def test_exact_segment_test_agrees_with_shapely(env_name: str) -> None:
     """Segments between vertices (the hard cases: along edges, through shared corners) and
