@@ -17,7 +17,7 @@ import shapely
 from shapely.geometry import MultiPolygon, Polygon, box
 
 from planners.grid import GridEnv
-from planners.polygons import PolygonEnv
+from planners.polygons import TOLERANCE, PolygonEnv
 from planners.problem import InvalidInput
 
 _AREA_EPS = 1e-9
@@ -88,7 +88,10 @@ def grid_to_polygons(grid: GridEnv) -> PolygonEnv:
     quad[:-1, :-1, 3] = blocked  # SE
     nw, ne, sw, se = (quad[..., k] for k in range(4))
     pinch = (nw & se & ~ne & ~sw) | (ne & sw & ~nw & ~se)
-    eps = 1e-6 * r
+    # Half-size of the pinch square: well above the collision tolerance (TOLERANCE x map
+    # size), or large maps would let segments slip through; small enough that its area in a
+    # free cell stays below rasterise's positive-area threshold (round trips stay exact).
+    eps = r * min(2e-5, max(1e-6, 20 * TOLERANCE * max(h, w, 1)))
     for i, j in np.argwhere(pinch):
         px, py = ox + j * r, oy + (h - i) * r
         pieces.append(box(px - eps, py - eps, px + eps, py + eps))

@@ -167,3 +167,14 @@ def test_visibility_graph_on_a_grid_respects_the_pinch_rule() -> None:
     assert result.status is Status.SOLVED and result.length is not None
     assert result.length == pytest.approx(2 + 2**0.5, abs=1e-9)  # via (1, 1), (2, 1), (2, 2)
     assert grid.path_free(result.path)
+
+
+@pytest.mark.parametrize("width", [10, 1200, 3000])
+def test_pinch_point_holds_on_large_maps(width: int) -> None:
+    """The pinch square stays wider than the collision tolerance, which grows with map size."""
+    grid = GridEnv.from_rows(["#." + "." * (width - 2), ".#" + "#." * ((width - 2) // 2)])
+    env = grid_to_polygons(grid)
+    a, b = (0.5, 0.5), (1.5, 1.5)  # the corner cell and its diagonal neighbour across (1, 1)
+    assert not env.segment_free(a, b)
+    assert run("visibility_graph", Problem(grid, a, b), seed=0).status is Status.NO_VALID_PATH
+    np.testing.assert_array_equal(rasterise(env, 1.0).blocked, grid.blocked)
