@@ -78,8 +78,12 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
             description=app.description,
             routes=app.routes,
         )
+        components = schema.setdefault("components", {}).setdefault("schemas", {})
         for path in schema.get("paths", {}).values():
             for operation in path.values():
+                for content in operation.get("requestBody", {}).get("content", {}).values():
+                    for name, definition in content.get("schema", {}).pop("$defs", {}).items():
+                        components.setdefault(name, definition)
                 for status, response in operation.get("responses", {}).items():
                     content = response.get("content", {})
                     if str(status)[0] in "45" and "application/json" in content:

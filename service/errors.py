@@ -164,9 +164,9 @@ def from_validation_errors(raw: Sequence[Any]) -> ProblemError:
         message = str(err.get("msg", "Invalid value."))
         ctx = err.get("ctx") or {}
         if kind == "json_invalid":
-            pos = loc[1] if len(loc) > 1 else "?"
             error = ctx.get("error", "decode error")
-            message = f"Request body is not valid JSON: {error} at character {pos}."
+            where = f" at character {loc[1]}" if len(loc) > 1 else ""  # FastAPI's json.loads
+            message = f"Request body is not valid JSON: {error}{where}."
             errors.append(field_error("", message, kind))
             continue
         path = _field_path(loc)

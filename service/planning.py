@@ -12,14 +12,52 @@ import asyncio
 import contextlib
 from typing import Any
 
+from pydantic import ValidationError
+from starlette.requests import Request
+
 from planners.problem import PlanResult, Status
-from schemas.requests import RequestBase
+from schemas.requests import RequestBase, plan_request_adapter
 from service.backends.local import LocalBackend, WorkerLost
 from service.convert import failure_members, map_size, result_to_wire, to_task
-from service.errors import ProblemError, from_status
+from service.errors import ProblemError, field_error, from_status, from_validation_errors
 from service.settings import Settings
 
 OFF_LOOP_MAP_SIZE = 50_000  # grid cells or polygon vertices; bigger maps are built in a thread
+OFF_LOOP_BODY_BYTES = 256 * 1024  # bigger bodies are parsed and validated in a thread
+
+
+def _not_json(detail: str) -> ProblemError:
+    return ProblemError(
+        422,
+        "VALIDATION_ERROR",
+        "Invalid request",
+        detail,
+        errors=[field_error("", detail, "json_required")],
+    )
+
+
+async def read_plan_request(request: Request) -> RequestBase:
+    """The request body as a validated plan request, in one pass (pydantic's JSON parser).
+
+    Strict JSON: NaN/Infinity, trailing garbage and non-JSON content types are rejected; large
+    bodies are validated in a thread so the event loop keeps serving other requests.
+    """
+    content_type = request.headers.get("content-type", "application/json")
+    media = content_type.split(";", 1)[0].strip().lower()
+    if not (media == "application/json" or media.endswith("+json")):
+        raise _not_json(
+            "The request body must be JSON sent with Content-Type: application/json "
+            f"(got {media!r})."
+        )
+    body = await request.body()
+    if not body.strip():
+        raise _not_json("A JSON request body is required.")
+    try:
+        if len(body) > OFF_LOOP_BODY_BYTES:
+            return await asyncio.to_thread(plan_request_adapter.validate_json, body)
+        return plan_request_adapter.validate_json(body)
+    except ValidationError as exc:
+        raise from_validation_errors(exc.errors(include_url=False)) from None
 
 
 async def plan_now(app_state: Any, request: RequestBase) -> dict[str, Any]:

@@ -9,9 +9,9 @@ from fastapi import APIRouter, Request
 from starlette.responses import Response
 
 from schemas.problems import ProblemDetails
-from schemas.requests import PlanRequest
+from schemas.requests import plan_request_adapter
 from schemas.results import PlanResultModel
-from service.planning import plan_now
+from service.planning import plan_now, read_plan_request
 
 router = APIRouter(prefix="/v1", tags=["planning"])
 
@@ -27,14 +27,27 @@ ERRORS: dict[int | str, dict[str, Any]] = {
 }
 
 
+# The body is parsed by ``read_plan_request`` (one pass, pydantic's JSON parser), so its schema
+# is declared here; ``service.app`` moves the ``$defs`` into the OpenAPI components.
+REQUEST_BODY_SCHEMA = plan_request_adapter.json_schema(ref_template="#/components/schemas/{model}")
+REQUEST_BODY = {
+    "requestBody": {
+        "required": True,
+        "content": {"application/json": {"schema": REQUEST_BODY_SCHEMA}},
+    }
+}
+
+
 @router.post(
     "/plan",
     response_model=PlanResultModel,
     responses=ERRORS,
     summary="Plan a path now",
+    openapi_extra=REQUEST_BODY,
 )
-async def plan(body: PlanRequest, request: Request) -> Response:
+async def plan(request: Request) -> Response:
     """Plan a path in the worker pool and answer the result (hard time cap)."""
+    body = await read_plan_request(request)
     wire = await plan_now(request.app.state, body)
     return Response(
         json.dumps(wire, allow_nan=False, separators=(",", ":")),

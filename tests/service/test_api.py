@@ -329,12 +329,29 @@ def test_local_minimum_carries_the_partial_path(api: Client) -> None:
     assert len(field) == len(trap) and len(field[0]) == len(trap[0])
 
 
-@pytest.mark.parametrize("content_type", [None, "text/plain", "application/x-www-form-urlencoded"])
-def test_body_must_be_sent_as_json(api: Client, content_type: str | None) -> None:
-    headers = {"content-type": content_type} if content_type else {}
+@pytest.mark.parametrize("content_type", ["text/plain", "application/x-www-form-urlencoded"])
+def test_body_must_be_sent_as_json(api: Client, content_type: str) -> None:
+    headers = {"content-type": content_type}
     r = api.post("/v1/plan", content=json.dumps(grid_request()), headers=headers)
     doc = assert_problem(r, 422, "VALIDATION_ERROR")
-    assert "Content-Type: application/json" in doc["detail"]
+    assert "Content-Type: application/json" in doc["detail"] and content_type in doc["detail"]
+
+
+@pytest.mark.parametrize("content_type", [None, "application/json; charset=utf-8"])
+def test_json_without_or_with_a_parametrised_content_type(api: Client, content_type: str) -> None:
+    headers = {"content-type": content_type} if content_type else {}
+    r = api.post("/v1/plan", content=json.dumps(grid_request()), headers=headers)
+    assert r.status_code == 200, r.text
+
+
+def test_big_bodies_are_validated_off_the_event_loop(
+    api: Client, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import service.planning
+
+    monkeypatch.setattr(service.planning, "OFF_LOOP_BODY_BYTES", 0)  # every body counts as big
+    assert post(api, grid_request("astar")).status_code == 200
+    assert_problem(post(api, grid_request(params={"turbo": 1})), 422, "VALIDATION_ERROR")
 
 
 # -- byte limit (raw body, before parsing) -------------------------------------------------
