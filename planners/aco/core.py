@@ -1,11 +1,13 @@
 """The shared ant-colony loop: ant construction, evaporation, deposit, convergence, budget.
 
 A colony runs on a *fixed-degree graph*: nodes ``0..n-1``, each with ``K`` neighbour slots
-(``neighbours[i, k]`` is a node or ``-1``), ``edge_length[i, k]`` in metres, pheromone stored
-**per node** (seeds 002 and 004 store it per grid cell). A variant is a ``ColonyRules`` value –
-its hooks are arrays and small callables the loop consults, never subclasses:
+(``neighbours[i, k]`` is a node or ``-1``), ``edge_length[i, k]`` in metres. Pheromone lives
+**per node** (``τ`` of shape ``(n,)``; seeds 002 and 004 store it per grid cell) or **per
+directed edge** (``(n, K)``), whichever shape the initial pheromone has. A variant is a
+``ColonyRules`` value – its hooks are arrays and small callables the loop consults, never
+subclasses:
 
-- ``initial_pheromone`` – ``τ0`` per node;
+- ``initial_pheromone`` – ``τ0``, ``(n,)`` or ``(n, K)``;
 - ``heuristic`` – ``(n, K)`` static move weight (already raised to ``β``);
 - ``turn_weight`` – ``(K + 1, K)`` factor of the previous slot (row 0: first move) and the
   next one (the angle factor; all ones for the classic colony);
@@ -14,10 +16,11 @@ its hooks are arrays and small callables the loop consults, never subclasses:
 - ``deposit(lengths, turns, k, rng)`` – ``Δτ`` of each arriving ant;
 - ``tau_bounds`` – pheromone is clipped to ``[lo, hi]`` after each update.
 
-Transition: ``P(i → neighbours[i, k]) ∝ τ_j^α · heuristic[i, k] · turn_weight[prev + 1, k] ·
+Transition: ``P(i → j = neighbours[i, k]) ∝ τ^α · heuristic[i, k] · turn_weight[prev + 1, k] ·
 exp(field_gain · field[i, k])`` over unvisited neighbours (tabu list = the ant's path). An ant
 with no allowed neighbour is discarded for the iteration. Update after all ants:
-``τ ← (1 − evaporation)·τ + Σ_k Δτ^k`` on every node of ant k's path.
+``τ ← (1 − evaporation)·τ + Σ_k Δτ^k`` on every node (or move) of ant k's walk, then clipped.
+(``τ`` is ``τ_j`` of the target node, or ``τ_ij`` of the move.)
 
 Randomness: every random number comes from the caller's ``numpy.random.Generator``: each
 iteration draws a block of uniforms that the compiled walk consumes in order (one per step); if
@@ -100,11 +103,14 @@ def run_colony(
     n = graph.size
     tau = np.array(rules.initial_pheromone, dtype=np.float64, copy=True)
     lo, hi = rules.tau_bounds
-    paths = np.empty((ants, n), dtype=np.int64)
-    slots = np.empty((ants, n), dtype=np.int64)
     on_edges = tau.ndim == 2
     targets = np.maximum(graph.neighbours, 0)
-    path_len = np.zeros(ants, dtype=np.int64)
+    # One iteration's walks, back to back: ant a's nodes are nodes[offset[a]:offset[a + 1]]
+    # (empty when it hit a dead end) and slots[i] is the move from nodes[i] to nodes[i + 1].
+    capacity = ants * min(n, 64 + 8 * int(np.sqrt(n)))
+    nodes = np.empty(capacity, dtype=np.int32)
+    slots = np.empty(capacity, dtype=np.int32)
+    offset = np.zeros(ants + 1, dtype=np.int64)
     lengths = np.empty(ants)
     turns = np.zeros(ants, dtype=np.int64)
     visited = np.zeros(n, dtype=np.bool_)
@@ -138,29 +144,34 @@ def run_colony(
                 first,
                 uniforms,
                 visited,
-                paths,
+                nodes,
                 slots,
-                path_len,
+                offset,
                 lengths,
                 turns,
             )
+            if first < 0:  # out of room: grow the buffer, walk that ant again
+                first = -first - 1
+                size = max(2 * len(nodes), int(offset[first]) + n)
+                nodes, slots = np.resize(nodes, size), np.resize(slots, size)
+        path_len = np.diff(offset)
         arrived = path_len > 0
         amounts = np.zeros(ants)
         if arrived.any():
             amounts[arrived] = rules.deposit(lengths[arrived], turns[arrived], k, rng)
         tau *= 1.0 - evaporation
         if on_edges:
-            deposit_edges(tau, paths, slots, path_len, amounts)
+            deposit_edges(tau, nodes, slots, offset, amounts)
         else:
-            deposit_nodes(tau, paths, path_len, amounts)
+            deposit_nodes(tau, nodes, offset, amounts)
         np.clip(tau, lo, hi, out=tau)
         if arrived.any():
             winner = int(np.flatnonzero(arrived)[np.argmin(lengths[arrived])])
             if lengths[winner] < best_length:
                 best_length = float(lengths[winner])
                 best_turns = int(turns[winner])
-                best_nodes = paths[winner, : path_len[winner]].copy()
-            _update_elite(elite, paths, path_len, lengths, arrived, elite_size)
+                best_nodes = nodes[offset[winner] : offset[winner + 1]].astype(np.int64)
+            _update_elite(elite, nodes, offset, lengths, arrived, elite_size)
             history.iteration_best[it] = lengths[winner]
             history.mean_length[it] = lengths[arrived].mean()
         history.best_length[it] = best_length if best_nodes is not None else np.nan
@@ -181,8 +192,8 @@ def run_colony(
 
 def _update_elite(
     elite: list[tuple[float, np.ndarray]],
-    paths: np.ndarray,
-    path_len: np.ndarray,
+    nodes: np.ndarray,
+    offset: np.ndarray,
     lengths: np.ndarray,
     arrived: np.ndarray,
     size: int,
@@ -192,10 +203,10 @@ def _update_elite(
         length = float(lengths[a])
         if len(elite) >= size and length >= elite[-1][0]:
             return
-        walk = paths[a, : path_len[a]]
+        walk = nodes[offset[a] : offset[a + 1]]
         if any(abs(length - seen) < 1e-9 and np.array_equal(walk, w) for seen, w in elite):
             continue
-        elite.append((length, walk.copy()))
+        elite.append((length, walk.astype(np.int64)))
         elite.sort(key=lambda item: item[0])
         del elite[size:]
 
@@ -214,32 +225,38 @@ def walk_colony(
     first_ant: int,
     uniforms: np.ndarray,
     visited: np.ndarray,
-    paths: np.ndarray,
+    nodes: np.ndarray,
     slots: np.ndarray,
-    path_len: np.ndarray,
+    offset: np.ndarray,
     lengths: np.ndarray,
     turns: np.ndarray,
 ) -> int:
-    """Walk ants ``first_ant..`` of one iteration; returns the first ant not walked (the number
-    of ants when all are done, less when ``uniforms`` ran out).
+    """Walk ants ``first_ant..`` of one iteration (``tau_alpha`` is ``τ^α`` per move, ``(n, K)``).
 
-    Writes, per ant: ``paths[a, :path_len[a]]`` (node ids, start to goal), ``lengths[a]``
-    (metres, NaN unless it arrived), ``turns[a]`` (slot changes); ``path_len[a] = 0`` marks an
-    ant that hit a dead end.
+    Returns the number of ants when all are done; ``a`` when ``uniforms`` ran out at ant ``a``
+    (draw more and resume there); ``-(a + 1)`` when ``nodes`` is full at ant ``a`` (grow it and
+    resume there). Writes ant a's walk to ``nodes[offset[a]:offset[a + 1]]`` (start to goal;
+    empty when it hit a dead end), the move slots to ``slots``, ``lengths[a]`` (metres, NaN
+    unless it arrived) and ``turns[a]`` (slot changes). ``visited`` is all False on return.
     """
-    n_ants = paths.shape[0]
+    n_ants = offset.shape[0] - 1
     n_slots = neighbours.shape[1]
+    capacity = nodes.shape[0]
     weights = np.empty(n_slots)
     pos = 0
     for ant in range(first_ant, n_ants):
+        base = offset[ant]
+        if base >= capacity:
+            return -(ant + 1)
         cur = start
         prev = -1
-        paths[ant, 0] = start
+        nodes[base] = start
         visited[start] = True
         m = 1
         length = 0.0
         n_turns = 0
         arrived = cur == goal
+        status = 0  # 0 walking, 1 out of random numbers, 2 out of room
         while not arrived:
             total = 0.0
             for k in range(n_slots):
@@ -254,9 +271,11 @@ def walk_colony(
             if not total > 0.0:
                 break  # dead end: the ant is discarded
             if pos >= uniforms.shape[0]:
-                for i in range(m):
-                    visited[paths[ant, i]] = False
-                return ant  # out of random numbers: the caller resumes at this ant
+                status = 1
+                break
+            if base + m >= capacity:
+                status = 2
+                break
             target = uniforms[pos] * total
             pos += 1
             chosen = -1
@@ -270,21 +289,25 @@ def walk_colony(
             if prev >= 0 and chosen != prev:
                 n_turns += 1
             length += edge_length[cur, chosen]
-            slots[ant, m - 1] = chosen
+            slots[base + m - 1] = chosen
             cur = neighbours[cur, chosen]
             prev = chosen
             visited[cur] = True
-            paths[ant, m] = cur
+            nodes[base + m] = cur
             m += 1
             arrived = cur == goal
         for i in range(m):
-            visited[paths[ant, i]] = False
+            visited[nodes[base + i]] = False
+        if status == 1:
+            return ant
+        if status == 2:
+            return -(ant + 1)
         if arrived:
-            path_len[ant] = m
+            offset[ant + 1] = base + m
             lengths[ant] = length
             turns[ant] = n_turns
         else:
-            path_len[ant] = 0
+            offset[ant + 1] = base
             lengths[ant] = np.nan
             turns[ant] = 0
     return int(n_ants)
@@ -292,23 +315,23 @@ def walk_colony(
 
 @njit(cache=True)
 def deposit_nodes(
-    tau: np.ndarray, paths: np.ndarray, path_len: np.ndarray, amounts: np.ndarray
+    tau: np.ndarray, nodes: np.ndarray, offset: np.ndarray, amounts: np.ndarray
 ) -> None:
-    """``τ[node] += amounts[a]`` for every node on ant ``a``'s path (arrived ants only)."""
-    for a in range(paths.shape[0]):
-        for i in range(path_len[a]):
-            tau[paths[a, i]] += amounts[a]
+    """``τ[node] += amounts[a]`` for every node of ant ``a``'s walk (arrived ants only)."""
+    for a in range(offset.shape[0] - 1):
+        for i in range(offset[a], offset[a + 1]):
+            tau[nodes[i]] += amounts[a]
 
 
 @njit(cache=True)
 def deposit_edges(
     tau: np.ndarray,
-    paths: np.ndarray,
+    nodes: np.ndarray,
     slots: np.ndarray,
-    path_len: np.ndarray,
+    offset: np.ndarray,
     amounts: np.ndarray,
 ) -> None:
-    """``τ[node, slot] += amounts[a]`` for every move of ant ``a``'s path (arrived ants only)."""
-    for a in range(paths.shape[0]):
-        for i in range(path_len[a] - 1):
-            tau[paths[a, i], slots[a, i]] += amounts[a]
+    """``τ[node, slot] += amounts[a]`` for every move of ant ``a``'s walk (arrived ants only)."""
+    for a in range(offset.shape[0] - 1):
+        for i in range(offset[a], offset[a + 1] - 1):
+            tau[nodes[i], slots[i]] += amounts[a]

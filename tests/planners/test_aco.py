@@ -223,29 +223,32 @@ def test_one_classic_deposit_by_hand() -> None:
     assert run.best_length == 2.0 and run.best_nodes.tolist() == [0, 1, 2]
 
 
-def test_walk_resumes_when_random_numbers_run_out() -> None:
+def test_walk_resumes_when_random_numbers_or_room_run_out() -> None:
     _, graph = corridor()
     k = graph.neighbours.shape[1]
     ones = np.ones(graph.neighbours.shape)
-    paths = np.zeros((2, 3), dtype=np.int64)
-    slots = np.zeros((2, 3), dtype=np.int64)
-    path_len = np.zeros(2, dtype=np.int64)
+    offset = np.zeros(3, dtype=np.int64)
     lengths = np.zeros(2)
     turns = np.zeros(2, dtype=np.int64)
     visited = np.zeros(3, dtype=np.bool_)
 
-    def walk(first: int, uniforms: np.ndarray) -> int:
+    def walk(first: int, uniforms: np.ndarray, nodes: np.ndarray) -> int:
+        slots = np.zeros(len(nodes), dtype=np.int32)
         return walk_colony(
             graph.neighbours, graph.edge_length, ones, np.ones((k + 1, k)), ones, 0.0, ones,
-            graph.start, graph.goal, first, uniforms, visited, paths, slots, path_len, lengths,
+            graph.start, graph.goal, first, uniforms, visited, nodes, slots, offset, lengths,
             turns,
         )  # fmt: skip
 
-    assert walk(0, np.full(3, 0.5)) == 1  # ant 0 used two numbers, ant 1 ran out
+    nodes = np.zeros(6, dtype=np.int32)
+    assert walk(0, np.full(3, 0.5), nodes) == 1  # ant 0 used two numbers, ant 1 ran out
     assert not visited.any()
-    assert path_len[0] == 3 and lengths[0] == 2.0
-    assert walk(1, np.full(2, 0.5)) == 2
-    assert paths[1].tolist() == [0, 1, 2]
+    assert offset[1] == 3 and lengths[0] == 2.0 and nodes[:3].tolist() == [0, 1, 2]
+    assert walk(1, np.full(2, 0.5), nodes) == 2
+    assert offset.tolist() == [0, 3, 6] and nodes[3:].tolist() == [0, 1, 2]
+    short = np.zeros(4, dtype=np.int32)
+    assert walk(0, np.full(9, 0.5), short) == -2  # ant 1 does not fit: grow, resume at 1
+    assert not visited.any()
 
 
 def test_empty_convergence_has_no_best_iteration() -> None:
