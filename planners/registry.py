@@ -127,10 +127,9 @@ REGISTRY: dict[str, PlannerSpec] = {
         "grid",
         "Seed 002's classic ant algorithm on the grid: pheromone per cell, tabu list, roulette "
         "wheel on tau^alpha * eta^beta with eta = 1/d(cell, goal).",
-        "The Ant Algorithm for Solving Robot Path Planning Problem "
-        "(seed 002_1280895f1335535f).",
+        "The Ant Algorithm for Solving Robot Path Planning Problem (seed 002_1280895f1335535f).",
         stochastic=True,
-        warm_params={"ants": 2, "iterations": 2},
+        warm_params={"ants": 2, "iterations": 2, "pheromone": "edge"},  # hybrid warms "cell"
     ),
     "aco_hybrid": PlannerSpec(
         aco_hybrid.plan,
@@ -138,8 +137,7 @@ REGISTRY: dict[str, PlannerSpec] = {
         "grid",
         "Seed 004's improved ant colony hybrid: initial pheromone, angle and potential-field "
         "heuristic, PSO-style pheromone update, line-of-sight secondary optimisation.",
-        "Improved Ant Colony Hybrid Algorithm for Robot Path Planning "
-        "(seed 004_c1316c9a9b27baa1).",
+        "Improved Ant Colony Hybrid Algorithm for Robot Path Planning (seed 004_c1316c9a9b27baa1).",
         any_angle=True,
         stochastic=True,
         warm_params={"ants": 2, "iterations": 2},
