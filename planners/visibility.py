@@ -13,11 +13,15 @@ is measured against. Choices the paper leaves open:
 - an edge between two corners is kept only when it is tangent at both ends (both ring
   neighbours on one side), the reduced visibility graph: every shortest-path edge is tangent;
 - visibility is exact up to ``TOLERANCE``: a segment is free when it crosses no boundary edge
-  transversally and the midpoint of every piece between its boundary contacts is in free space;
+  transversally and every piece between its boundary contacts is in free space (its midpoint,
+  or the corner it leaves tangentially, decides); edges are bucketed in a uniform grid, so a
+  segment only meets the edges along it;
 - the search is A* with the straight-line heuristic (consistent, so the result is Dijkstra's).
 
 The work is split into ``build`` (corners and their visibility, reusable for every query on the
-same map) and ``VisibilityGraph.shortest_path`` (connect start and goal, search).
+same map) and ``VisibilityGraph.shortest_path`` (connect start and goal, search). The build
+tests O(n²) corner pairs: fine for hundreds to a few thousand corners (a 100×100 random grid:
+about 2 s), too slow for 512×512 mazes, where the budget stops it with TIMEOUT.
 """
 
 from __future__ import annotations
