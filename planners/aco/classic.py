@@ -6,6 +6,9 @@ Repairs (ALGORITHMS.md §2):
 - ``η_j = 1 / max(d(j, goal), r/2)``, not the printed ``1/d_ij`` (uniform on unit steps).
 - Seed 002's ``ρ`` is the persistence; the API's ``evaporation`` is ``1 − ρ``.
 - An ant at a dead end is discarded for the iteration (the seed does not say).
+Extension: ``pheromone="edge"`` keeps τ per directed move instead of per cell; per-cell τ
+carries no direction, so on maps with dead-end pockets ants cannot learn the way out (see
+``benchmarks/aco.py``). Default: per cell, as printed.
 """
 
 from __future__ import annotations

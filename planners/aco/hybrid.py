@@ -12,6 +12,11 @@ Seed 004: "Improved Ant Colony Hybrid Algorithm for Robot Path Planning". Repair
 - Pheromone clipped to ``[τ_min, τ_max]`` so the signed Δτ never makes it negative.
 - ``τ_floor`` added to the printed initial pheromone so no cell starts at zero; option
   ``corridor`` implements the seed's stated intent (more pheromone near the line S–G).
+Extensions: ``pheromone="edge"`` (τ per directed move; default per cell as §4 says) and the
+elite: with smoothing on, the 8 shortest distinct walks are smoothed and the shortest result
+is returned (the best walk first, so the final path is never longer than ``raw``).
+Defaults the seed does not give: τ_min 0.02, τ_max 20, corridor σ 3 cells, angle_power 1
+(chosen on the 20×20 maps of ``shared/benchmarks/seeds``).
 Geometry of the field and the initial pheromone is in cell units (resolution-free); path
 lengths in the heuristic and the update are in metres.
 """
