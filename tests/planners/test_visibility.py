@@ -251,13 +251,19 @@ def test_grid_map_is_planned_through_its_polygons() -> None:
     np.testing.assert_allclose(result.path, [[0.5, 0.5], [3.0, 2.0], [3.5, 3.5]], atol=1e-9)
 
 
-def test_robot_radius_lengthens_the_detour() -> None:
+def test_robot_radius_wraps_the_rounded_obstacle() -> None:
+    """Over the top of the 2x2 square grown by r = 0.3 (round joins): tangent, arc of the
+    corner circle, the top side, and back. Buffer arcs are inscribed polygons, so the planned
+    length is at most the smooth one and within 1e-3 of it."""
     env = PolygonEnv.from_spec([SQUARE], bounds=[0, 0, 6, 6])
-    plain = run("visibility_graph", Problem(env, (0.5, 3), (5.5, 3)), seed=0)
-    wide = run("visibility_graph", Problem(env, (0.5, 3), (5.5, 3), robot_radius=0.3), seed=0)
-    assert wide.status is Status.SOLVED and wide.length is not None and plain.length is not None
-    assert wide.length > plain.length
-    assert env.inflated(0.3).path_free(wide.path)
+    r = 0.3
+    result = run("visibility_graph", Problem(env, (0.5, 3), (5.5, 3), robot_radius=r), seed=0)
+    assert result.status is Status.SOLVED and result.length is not None
+    assert env.inflated(r).path_free(result.path)
+    dist = math.hypot(1.5, 1.0)  # from (0.5, 3) to the corner circle's centre (2, 4)
+    touch = (math.atan2(-1.0, -1.5) - math.acos(r / dist)) % (2 * math.pi)
+    smooth = 2 * (math.sqrt(dist**2 - r**2) + r * (touch - math.pi / 2)) + 2
+    assert smooth - 1e-3 < result.length <= smooth + 1e-12
 
 
 # -- budget ------------------------------------------------------------------------------
