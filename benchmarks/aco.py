@@ -199,6 +199,7 @@ def main() -> None:
     print(f"Map: 100x100, 10 % random obstacles (numpy seed 7), corner to corner; grid optimum "
           f"{reach.length:.3f}")  # fmt: skip
     show("aco_hybrid", rows)
+    print(f"  aco_hybrid median raw {median(rows, 'raw'):.3f}")
     print(f"  aco_hybrid 50 ants x 100 iterations: median {wall:.2f} s (target < 2 s: "
           f"{verdict(wall < 2.0)})")  # fmt: skip
 
