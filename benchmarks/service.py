@@ -3,7 +3,8 @@
 Compares: p50/p99 wall time of ``POST /v1/plan`` (A*, Moving AI random-64-64-10, its longest
 scenario line) against ``planners.runner.run`` on the same problem in this process. The server
 is ``python -m service`` started by this script on a free port with 2 workers; the client is
-``httpx`` over loopback, one request at a time. Target: p50 overhead <= 5 ms.
+``httpx`` over loopback, one request at a time, alternating with one in-process run so that both
+see the same machine load. Target: p50 overhead <= 5 ms.
 
     python benchmarks/service.py [--requests 500]
 """
@@ -54,19 +55,7 @@ def free_port() -> int:
         return int(sock.getsockname()[1])
 
 
-def direct(problem: Problem, n: int) -> list[float]:
-    warm_up()
-    for _ in range(20):
-        run("astar", problem, seed=0)
-    times = []
-    for _ in range(n):
-        t0 = time.perf_counter()
-        run("astar", problem, seed=0)
-        times.append((time.perf_counter() - t0) * 1000)
-    return times
-
-
-def over_http(body: dict[str, object], n: int, access_log: bool) -> list[float]:
+def start_server(access_log: bool) -> tuple[subprocess.Popen[bytes], int]:
     port = free_port()
     env = {
         **os.environ,
@@ -74,31 +63,48 @@ def over_http(body: dict[str, object], n: int, access_log: bool) -> list[float]:
         "PLANNER_WORKERS": "2",
         "PLANNER_ACCESS_LOG": "true" if access_log else "false",
         "PLANNER_LOG_LEVEL": "warning",
+        "PLANNER_DB": str(ROOT / ".bench" / f"service-{port}.sqlite3"),
     }
-    server = subprocess.Popen([sys.executable, "-m", "service"], cwd=ROOT, env=env)
+    return subprocess.Popen([sys.executable, "-m", "service"], cwd=ROOT, env=env), port
+
+
+def wait_ready(client: httpx.Client, server: subprocess.Popen[bytes]) -> None:
+    deadline = time.monotonic() + 120
+    while True:
+        try:
+            if client.get("/readyz").status_code == 200:
+                return
+        except httpx.TransportError:
+            pass
+        if time.monotonic() > deadline or server.poll() is not None:
+            raise RuntimeError("the service did not start")
+        time.sleep(0.2)
+
+
+def measure(
+    problem: Problem, body: dict[str, object], n: int, access_log: bool
+) -> tuple[list[float], list[float]]:
+    """Alternate one in-process run and one HTTP request, so both see the same machine load."""
+    server, port = start_server(access_log)
     try:
         with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30) as client:
-            deadline = time.monotonic() + 120
-            while True:
-                try:
-                    if client.get("/readyz").status_code == 200:
-                        break
-                except httpx.TransportError:
-                    pass
-                if time.monotonic() > deadline or server.poll() is not None:
-                    raise RuntimeError("the service did not start")
-                time.sleep(0.2)
+            warm_up()
+            wait_ready(client, server)
             payload = json.dumps(body).encode()
             headers = {"content-type": "application/json"}
-            for _ in range(20):
-                client.post("/v1/plan", content=payload, headers=headers).raise_for_status()
-            times = []
-            for _ in range(n):
+            local: list[float] = []
+            remote: list[float] = []
+            for i in range(n + 20):  # the first 20 rounds warm caches and connections
                 t0 = time.perf_counter()
+                run("astar", problem, seed=0)
+                t1 = time.perf_counter()
                 r = client.post("/v1/plan", content=payload, headers=headers)
-                times.append((time.perf_counter() - t0) * 1000)
+                t2 = time.perf_counter()
                 r.raise_for_status()
-            return times
+                if i >= 20:
+                    local.append((t1 - t0) * 1000)
+                    remote.append((t2 - t1) * 1000)
+            return local, remote
     finally:
         server.terminate()
         server.wait(timeout=30)
@@ -122,8 +128,8 @@ def main() -> None:
           f"Moving AI optimum {optimum:.6f}; {args.requests} sequential requests")  # fmt: skip
     result = run("astar", problem, seed=0)
     print(f"A* length {result.length:.6f}")
-    local = direct(problem, args.requests)
-    remote = over_http(body, args.requests, args.access_log)
+    (ROOT / ".bench").mkdir(exist_ok=True)
+    local, remote = measure(problem, body, args.requests, args.access_log)
     p50_l, p99_l = statistics.median(local), percentile(local, 99)
     p50_r, p99_r = statistics.median(remote), percentile(remote, 99)
     print(f"in-process planners.runner.run : p50 {p50_l:7.3f} ms   p99 {p99_l:7.3f} ms")

@@ -2,22 +2,35 @@
 
 from __future__ import annotations
 
+import signal
+from types import FrameType
+
 import uvicorn
 
 from service.app import create_app
 from service.settings import Settings
 
 
+def _exit_after_graceful_shutdown(signum: int, frame: FrameType | None) -> None:
+    """uvicorn re-raises the signal that stopped it once it has shut down gracefully; exit
+    normally then, so that atexit handlers (multiprocessing's clean-up) still run."""
+    raise SystemExit(0)
+
+
 def main() -> None:
     settings = Settings()
-    uvicorn.run(
-        create_app(settings),
-        host=settings.host,
-        port=settings.port,
-        log_level=settings.log_level,
-        access_log=settings.access_log,
-        timeout_graceful_shutdown=10,
-    )
+    signal.signal(signal.SIGTERM, _exit_after_graceful_shutdown)
+    try:
+        uvicorn.run(
+            create_app(settings),
+            host=settings.host,
+            port=settings.port,
+            log_level=settings.log_level,
+            access_log=settings.access_log,
+            timeout_graceful_shutdown=10,
+        )
+    except KeyboardInterrupt:  # Ctrl+C, re-raised by uvicorn after its graceful shutdown
+        pass
 
 
 if __name__ == "__main__":

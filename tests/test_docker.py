@@ -144,6 +144,6 @@ def test_the_image_cmd_serves_livez(tmp_path: Path) -> None:
         except subprocess.TimeoutExpired:
             proc.kill()
             output, _ = proc.communicate()
-    # uvicorn shuts down gracefully, then re-raises the signal it caught
-    assert proc.returncode in (0, -signal.SIGTERM), output
-    assert "Application shutdown complete" in output and "Traceback" not in output
+    assert proc.returncode == 0, output  # a graceful shutdown on SIGTERM (docker stop)
+    assert "Application shutdown complete" in output
+    assert "Traceback" not in output and "leaked" not in output
