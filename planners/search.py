@@ -83,7 +83,7 @@ def _heuristic(kind: int, dr: int, dc: int) -> float:
 def _expand(
     cell: np.ndarray,  # uint8 padded flat grid: BLOCKED / UNSEEN / OPEN / CLOSED
     blocked: np.ndarray,  # bool (H, W), unpadded, for Theta*'s line of sight
-    moves: np.ndarray,  # int64 (K, 5): offset, side a, side b, drow, dcol
+    moves: np.ndarray,  # int64 (K, 5): offset, side a, side b, drow, dcol (see _move_table)
     costs: np.ndarray,  # float64 (K,)
     conf: np.ndarray,  # int64: padded width, goal, heuristic kind, theta, max pinched sides
     weight: float,
@@ -107,6 +107,7 @@ def _expand(
     expanded = counters[1]
     done = 0
     code = RUNNING
+    side_free = np.zeros(4, dtype=np.bool_)
     while done < chunk:
         if size == 0:
             code = OPEN_EMPTY
@@ -161,11 +162,14 @@ def _expand(
         for k in range(nmoves):
             nb = node + moves[k, 0]
             seen = cell[nb]
+            if k < 4:
+                side_free[k] = seen != BLOCKED  # orthogonal moves come first
             if seen == BLOCKED or seen == CLOSED:
                 continue
-            pinched = (cell[node + moves[k, 1]] == BLOCKED) + (cell[node + moves[k, 2]] == BLOCKED)
-            if pinched > max_pinched:
-                continue  # a diagonal past blocked orthogonal cells (see _move_table)
+            if k >= 4:  # a diagonal: count the blocked orthogonal cells it passes
+                pinched = (not side_free[moves[k, 1]]) + (not side_free[moves[k, 2]])
+                if pinched > max_pinched:
+                    continue
             nr = r + moves[k, 3]
             nc = c + moves[k, 4]
             cand = g_node + costs[k]
@@ -221,20 +225,22 @@ def _trace(parent: np.ndarray, start: int, goal: int, width: int) -> np.ndarray:
 
 
 def _move_table(motion: Motion, width: int) -> tuple[np.ndarray, np.ndarray]:
-    """Flat offsets of every move and of the two orthogonal cells a diagonal passes.
+    """Per move: flat offset, the two orthogonal moves a diagonal passes, drow, dcol; and costs.
 
-    A diagonal may pass no blocked orthogonal cell, or one when corner cutting is allowed:
-    never two, as the line-of-sight rule forbids passing between cells touching at a corner.
-    An orthogonal move lists its own target twice (already known free).
+    The four orthogonal moves come first, so the kernel knows which orthogonal neighbours are
+    free before it tries a diagonal. A diagonal may pass no blocked orthogonal cell, or one when
+    corner cutting is allowed: never two, as the line-of-sight rule forbids passing between
+    cells touching at a corner.
     """
     offsets = motion_offsets(motion)
     dr, dc = offsets[:, 0], offsets[:, 1]
-    step = dr * width + dc
-    diagonal = (dr != 0) & (dc != 0)
-    side_a = np.where(diagonal, dr * width, step)
-    side_b = np.where(diagonal, dc, step)
-    moves = np.column_stack([step, side_a, side_b, dr, dc]).astype(np.int64)
-    costs = np.where(diagonal, _SQRT2, 1.0)
+    ortho = [tuple(o) for o in offsets[:4].tolist()]
+    assert all(abs(a) + abs(b) == 1 for a, b in ortho)
+    pairs = list(zip(dr.tolist(), dc.tolist(), strict=True))
+    side_a = [ortho.index((r, 0)) if r and c else 0 for r, c in pairs]
+    side_b = [ortho.index((0, c)) if r and c else 0 for r, c in pairs]
+    moves = np.column_stack([dr * width + dc, side_a, side_b, dr, dc]).astype(np.int64)
+    costs = np.where((dr != 0) & (dc != 0), _SQRT2, 1.0)
     return moves, costs
 
 
