@@ -260,7 +260,9 @@ def grid_search(
     """Search from cell ``start`` to cell ``goal`` (``(row, col)``, both free).
 
     ``heuristic`` is one of ``H_*`` (cell units, scaled by ``weight``); ``theta`` switches on
-    Theta*'s line-of-sight relaxation. The budget is checked every ``chunk`` expansions.
+    Theta*'s line-of-sight relaxation. The budget's deadline and stop flag are checked every
+    ``chunk`` expansions; a search is one iteration, so ``max_iterations`` does not cut it short
+    (only ``max_iterations=0``, which the runner refuses before planning).
     """
     budget = budget or Budget()
     stop = budget.exhausted(0)
