@@ -262,7 +262,7 @@ def grid_search(
     ``heuristic`` is one of ``H_*`` (cell units, scaled by ``weight``); ``theta`` switches on
     Theta*'s line-of-sight relaxation. The budget's deadline and stop flag are checked every
     ``chunk`` expansions; a search is one iteration, so ``max_iterations`` does not cut it short
-    (only ``max_iterations=0``, which the runner refuses before planning).
+    (``max_iterations=0`` stops it before the first expansion).
     """
     budget = budget or Budget()
     stop = budget.exhausted(0)
