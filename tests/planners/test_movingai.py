@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from planners.grid import GridEnv
-from planners.problem import Budget, Problem, Status
+from planners.problem import Budget, PlanResult, Problem, Status
 from planners.registry import REGISTRY
 from planners.runner import run
 
@@ -145,7 +145,7 @@ def problem_for(env: GridEnv, scenario: Scenario) -> Problem:
     return Problem(env, (sx + 0.5, h - sy - 0.5), (gx + 0.5, h - gy - 0.5))
 
 
-def plan(name: str, problem: Problem):
+def plan(name: str, problem: Problem) -> PlanResult:
     return run(name, problem, seed=0, budget=Budget(60.0))
 
 

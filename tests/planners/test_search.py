@@ -12,7 +12,7 @@ import pytest
 from planners import search
 from planners.grid import GridEnv
 from planners.params import NoParams, build_params
-from planners.problem import Budget, Motion, Problem, Status
+from planners.problem import Budget, Motion, PlanResult, Problem, Status
 from planners.registry import REGISTRY
 from planners.runner import run
 
@@ -20,13 +20,15 @@ SQ2 = math.sqrt(2.0)
 EXACT = ("astar", "dijkstra")
 
 
-def cell_problem(rows: list[str], start: tuple[int, int], goal: tuple[int, int], **kw: object):
+def cell_problem(
+    rows: list[str], start: tuple[int, int], goal: tuple[int, int], **kw: object
+) -> Problem:
     env = GridEnv.from_rows(rows)
     a, b = env.cell_centers(np.array([start, goal]))
     return replace(Problem(env, tuple(a), tuple(b)), **kw)  # type: ignore[arg-type]
 
 
-def plan(name: str, problem: Problem, params: dict[str, object] | None = None):
+def plan(name: str, problem: Problem, params: dict[str, object] | None = None) -> PlanResult:
     return run(name, problem, params, seed=0, budget=Budget(30.0))
 
 
