@@ -445,3 +445,32 @@ def test_big_maps_are_built_off_the_event_loop(
     assert post(api, grid_request("astar")).status_code == 200
     assert_problem(post(api, grid_request(start=[3.5, 0.5])), 422, "START_OCCUPIED")
     assert_problem(post(api, _grid(rows=["..", "."])), 422, "VALIDATION_ERROR")
+
+
+def test_planning_never_blocks_the_event_loop(api: Client) -> None:
+    """While a 2 s ant colony runs in the pool, the API keeps answering."""
+    import threading
+
+    if "aco" not in REGISTRY:
+        pytest.skip("aco not registered yet")
+    body = {
+        "map": {"kind": "grid", "rows": ["." * 100] * 100},
+        "start": [0.5, 0.5],
+        "goal": [99.5, 99.5],
+        "algorithm": "aco",
+        "params": {"ants": 100, "iterations": 2000},
+        "seed": 1,
+        "time_limit_s": 2.0,
+    }
+    answers: list[Any] = []
+    planning = threading.Thread(target=lambda: answers.append(post(api, body)))
+    planning.start()
+    seen_while_planning = 0
+    while planning.is_alive():
+        assert api.get("/livez").status_code == 200
+        seen_while_planning += planning.is_alive()
+    planning.join()
+    assert seen_while_planning > 1
+    result = answers[0].json()
+    assert answers[0].status_code == 200 and result["status"] == "SOLVED"
+    assert result["warnings"]  # the budget ran out with a path: a success with a warning
