@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import threading
 from typing import Any
 
 import pytest
@@ -449,8 +450,6 @@ def test_big_maps_are_built_off_the_event_loop(
 
 def test_planning_never_blocks_the_event_loop(api: Client) -> None:
     """While a 2 s ant colony runs in the pool, the API keeps answering."""
-    import threading
-
     if "aco" not in REGISTRY:
         pytest.skip("aco not registered yet")
     body = {
