@@ -2,8 +2,8 @@
 
 Nodes are the free cells in row-major order; neighbour slots follow ``motion_offsets``
 (orthogonal first, then diagonal) and honour the motion model of ALGORITHMS.md §0 (no corner
-cutting unless allowed). Post-processing (secondary optimisation) is ``metrics.smooth`` with
-the grid's own line of sight.
+cutting unless allowed, and never a squeeze between two blocked cells). Post-processing
+(secondary optimisation) is ``metrics.smooth`` with the grid's own line of sight.
 """
 
 from __future__ import annotations
@@ -64,10 +64,13 @@ def grid_lattice(
     tr = cells[:, :1] + offsets[:, 0]
     tc = cells[:, 1:] + offsets[:, 1]
     ok = padded[tr + 1, tc + 1]
-    if not motion.allow_corner_cutting:
-        diagonal = (offsets[:, 0] != 0) & (offsets[:, 1] != 0)
-        sides = padded[tr + 1, cells[:, 1:] + 1] & padded[cells[:, :1] + 1, tc + 1]
-        ok &= ~diagonal | sides
+    # A diagonal needs both side cells free; with corner cutting one (never between two blocked
+    # cells touching at a corner: the line-of-sight rule forbids it).
+    diagonal = (offsets[:, 0] != 0) & (offsets[:, 1] != 0)
+    side_a = padded[tr + 1, cells[:, 1:] + 1]
+    side_b = padded[cells[:, :1] + 1, tc + 1]
+    sides = (side_a | side_b) if motion.allow_corner_cutting else (side_a & side_b)
+    ok &= ~diagonal | sides
     neighbours = np.where(ok, index[np.clip(tr, 0, h - 1), np.clip(tc, 0, w - 1)], -1)
     step = np.hypot(offsets[:, 0], offsets[:, 1]) * env.resolution
     edge_length = np.broadcast_to(step, neighbours.shape).copy()

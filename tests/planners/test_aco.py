@@ -205,6 +205,25 @@ def test_lattice_honours_the_motion_model() -> None:
     cut = grid_lattice(env, Motion(allow_corner_cutting=True), (0, 0), (1, 1))
     assert cut.graph.neighbours[0, 5] == 2
     assert cut.graph.edge_length[0, 5] == pytest.approx(np.sqrt(2))
+    squeeze = GridEnv.from_rows([".#", "#."])  # never between two blocked cells
+    lat = grid_lattice(squeeze, Motion(allow_corner_cutting=True), (0, 0), (1, 1))
+    assert (lat.graph.neighbours == -1).all()
+
+
+@pytest.mark.parametrize("name", ["aco", "aco_hybrid"])
+@pytest.mark.parametrize("motion", [Motion(4), Motion(8, True)])
+def test_other_motion_models_give_valid_paths(name: str, motion: Motion) -> None:
+    env = GridEnv.from_rows(["..#.....", ".#..##..", "...#..#.", "#.#...#.", "........"])
+    problem = Problem(env, (0.5, 4.5), (7.5, 0.5), motion=motion)
+    for seed in range(3):
+        result = runner.run(name, problem, {"ants": 10, "iterations": 10}, seed=seed)
+        assert result.status is Status.SOLVED  # the runner checked it is collision-free
+        raw_cells = np.column_stack([4 - np.floor(result.raw.path[:, 1]), result.raw.path[:, 0]])
+        steps = np.abs(np.diff(np.floor(raw_cells), axis=0))
+        if motion.connectivity == 4:
+            assert (steps.sum(axis=1) == 1).all()  # orthogonal moves only
+        else:
+            assert steps.max() == 1
 
 
 def test_one_classic_deposit_by_hand() -> None:
