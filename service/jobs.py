@@ -8,7 +8,9 @@ are held in memory with their latest progress and written through to the store o
 change; the store is the source of truth for everything else and for recovery.
 
 Worker deaths: the backend raises ``WorkerLost`` for every task of a broken pool. The job is
-put back at the head of the queue; a job whose worker died twice fails with ``WORKER_LOST``.
+put back at the head of the queue; a job whose own worker died twice fails with
+``WORKER_LOST``. Jobs whose processes the pool merely terminated after another worker died
+(``WorkerLost.suspect`` False) are resubmitted without counting a death.
 """
 
 from __future__ import annotations
@@ -328,7 +330,7 @@ class JobManager:
                 problem = self.codec.problem(record.id, "INTERNAL", detail)
                 await self._finish(live, JobState.FAILED, error=problem)
             else:
-                requeued = await self._worker_died(live)
+                requeued = await self._worker_died(live, suspect=exc.suspect)
         else:
             self._mean_run_s = 0.8 * self._mean_run_s + 0.2 * (time.monotonic() - started)
             state, wire, failure = self.codec.outcome(record.id, record.request, result)
@@ -340,10 +342,14 @@ class JobManager:
                     self._pending.appendleft(record.id)
                 self._release()
 
-    async def _worker_died(self, live: _Live) -> bool:
+    async def _worker_died(self, live: _Live, *, suspect: bool) -> bool:
+        """Count the death if the job's own process died (or may have), then retry or fail."""
         record = live.record
-        record.worker_deaths += 1
-        log.warning("worker died running job %s (death %d)", record.id, record.worker_deaths)
+        if suspect:
+            record.worker_deaths += 1
+            log.warning("worker died running job %s (death %d)", record.id, record.worker_deaths)
+        else:
+            log.info("job %s lost its worker to another job's crash; resubmitting", record.id)
         if record.cancel_requested:
             await self._finish(live, JobState.CANCELLED, error=self._cancelled(record.id))
             return False

@@ -79,6 +79,8 @@ def execute(task: Task) -> PlanResult:
             return bool(flags[slot])
 
     sender = _ProgressSender(task.task_id, _channels.progress)
+    if sender.queue is not None:  # tell the backend which process runs the task (crash triage)
+        sender.queue.put_nowait((task.task_id, os.getpid()))
     budget = Budget(task.time_limit_s, stop=stop, progress=sender.send if sender.queue else None)
     try:
         return run(

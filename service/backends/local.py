@@ -11,7 +11,9 @@
 - Cancel flags: a shared byte array (``service.worker``), one slot per submitted task; a slot is
   freed when the worker is done with its task, never earlier. The array outlives pool rebuilds.
 - A dead worker (``BrokenProcessPool``) fails every in-flight task with ``WorkerLost``; the pool
-  is rebuilt once per breakage, so the next ``run`` works.
+  is rebuilt once per breakage, so the next ``run`` works. Every task reports its worker's pid
+  when it starts; ``WorkerLost.suspect`` is False for a task whose process was only terminated
+  by the pool (SIGTERM) after another one died, so callers can spare the innocent.
 """
 
 from __future__ import annotations
@@ -22,6 +24,7 @@ import contextlib
 import logging
 import multiprocessing
 import queue
+import signal
 import threading
 from collections.abc import Callable
 from concurrent.futures.process import BrokenProcessPool
@@ -41,7 +44,16 @@ CLOSE_TIMEOUT_S = 15.0  # how long close() waits for running planners to stop
 
 
 class WorkerLost(Exception):
-    """The process running the task died (BrokenProcessPool)."""
+    """The process running the task died (BrokenProcessPool).
+
+    ``suspect`` is False when the task's own process was only terminated by the pool after
+    another worker died (the task is innocent), True when its process died first or when that
+    cannot be told (its start was not reported yet).
+    """
+
+    def __init__(self, message: str, *, suspect: bool = True) -> None:
+        super().__init__(message)
+        self.suspect = suspect
 
 
 class _Generation:
@@ -57,9 +69,10 @@ class _Generation:
             initargs=(self.progress, cancel, warm),
         )
         self.stopping = threading.Event()
+        self.exit_codes: dict[int, int | None] | None = None  # taken when the pool broke
         self.reader: threading.Thread | None = None
 
-    def start_reader(self, dispatch: Callable[[str, list[Progress]], None]) -> None:
+    def start_reader(self, dispatch: Callable[[str, list[Progress] | int], None]) -> None:
         def read() -> None:
             while not self.stopping.is_set():
                 try:
@@ -72,6 +85,16 @@ class _Generation:
 
         self.reader = threading.Thread(target=read, name=f"progress-{self.number}", daemon=True)
         self.reader.start()
+
+    def suspect(self, pid: int | None) -> bool:
+        """Did process ``pid`` die on its own when this pool broke (not terminated by it)?"""
+        if self.exit_codes is None:  # first look, before the rebuild shuts the pool down
+            processes: dict[int, Any] = dict(getattr(self.pool, "_processes", None) or {})
+            self.exit_codes = {p: proc.exitcode for p, proc in processes.items()}
+        if pid is None or pid not in self.exit_codes:
+            return True
+        code = self.exit_codes[pid]
+        return code is not None and code != -signal.SIGTERM
 
     def broken(self) -> bool:
         return bool(getattr(self.pool, "_broken", False))
@@ -104,6 +127,7 @@ class LocalBackend:
         self._free_slots = list(range(CANCEL_SLOTS - 1, -1, -1))
         self._slots: dict[str, int] = {}  # task_id → slot of its newest submission
         self._listeners: dict[str, Callable[[Progress], None]] = {}
+        self._task_pids: dict[str, int] = {}  # task_id → pid of the worker that started it
         self._generation: _Generation | None = None
         self._count = 0
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -165,7 +189,7 @@ class LocalBackend:
         except (BrokenProcessPool, RuntimeError) as exc:
             self._release(task.task_id, slot)
             await self._rebuild(generation)
-            raise WorkerLost(f"the planning pool was broken: {exc}") from exc
+            raise WorkerLost(f"the planning pool was broken: {exc}", suspect=False) from exc
         future.add_done_callback(lambda _f: self._release_threadsafe(task.task_id, slot))
         try:
             return await asyncio.wrap_future(future)
@@ -173,8 +197,13 @@ class LocalBackend:
             self._cancel[slot] = 1  # the caller gave up: stop the planner at its next check
             raise
         except BrokenProcessPool as exc:
+            suspect = generation.suspect(self._task_pids.get(task.task_id))
             await self._rebuild(generation)
-            raise WorkerLost("the worker process running this task died") from exc
+            if suspect:
+                raise WorkerLost("the worker process running this task died") from exc
+            raise WorkerLost("another worker process died", suspect=False) from exc
+        finally:
+            self._task_pids.pop(task.task_id, None)
 
     def cancel(self, task_id: str) -> None:
         """Set the stop flag the task's budget polls (no-op for unknown or finished tasks)."""
@@ -226,7 +255,15 @@ class LocalBackend:
             with contextlib.suppress(RuntimeError):  # loop closed meanwhile
                 loop.call_soon_threadsafe(self._release, task_id, slot)
 
-    def _dispatch(self, task_id: str, batch: list[Progress]) -> None:
+    def pid_of(self, task_id: str) -> int | None:
+        """The worker process running ``task_id``, once it has reported its start."""
+        return self._task_pids.get(task_id)
+
+    def _dispatch(self, task_id: str, batch: list[Progress] | int) -> None:
+        if isinstance(batch, int):  # start marker: the pid of the worker running the task
+            if task_id in self._slots:
+                self._task_pids[task_id] = batch
+            return
         listener = self._listeners.get(task_id)
         if listener is not None:
             try:
@@ -235,7 +272,7 @@ class LocalBackend:
             except Exception:
                 log.exception("progress listener of task %s failed", task_id)
 
-    def _dispatch_threadsafe(self, task_id: str, batch: list[Progress]) -> None:
+    def _dispatch_threadsafe(self, task_id: str, batch: list[Progress] | int) -> None:
         loop = self._loop
         if loop is not None and not loop.is_closed():
             with contextlib.suppress(RuntimeError):

@@ -12,7 +12,6 @@ import os
 import signal
 import time
 from collections.abc import Iterator
-from pathlib import Path
 from typing import Any
 
 import httpx
@@ -411,61 +410,65 @@ def test_finished_jobs_expire_after_the_ttl(server: LiveServer, api: httpx.Clien
 # -- worker crashes ------------------------------------------------------------------------------
 
 
-def _cpu_ticks(pid: int) -> int:
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return int(fields[11]) + int(fields[12])  # utime + stime
-
-
-def kill_busy_worker(server: LiveServer) -> int:
-    """SIGKILL the pool process that is burning CPU (the one running the long job)."""
-    pids = server.app.state.backend.pids
-    before = {pid: _cpu_ticks(pid) for pid in pids}
-    time.sleep(0.3)
-    busy = max(pids, key=lambda pid: _cpu_ticks(pid) - before[pid])
-    os.kill(busy, signal.SIGKILL)
-    return busy
-
-
-def wait_new_pool(server: LiveServer, old: list[int], api: httpx.Client) -> None:
+def wait_attempt(api: httpx.Client, job_id: str, attempt: int) -> dict[str, Any]:
+    """Wait until the job's ``attempt``-th run is under way (running, with progress)."""
     deadline = time.monotonic() + 60
-    while set(server.app.state.backend.pids) & set(old) or not server.app.state.backend.pids:
-        assert api.get("/livez").status_code == 200  # the service answers throughout
+    while True:
+        job: dict[str, Any] = api.get(f"/v1/jobs/{job_id}").json()
+        if job["state"] == "running" and job["progress"] and job["attempts"] == attempt:
+            return job
+        assert job["state"] in ("queued", "running"), job
+        assert time.monotonic() < deadline, job
+        time.sleep(0.02)
+
+
+def kill_worker_of(server: LiveServer, job_id: str) -> int:
+    """SIGKILL the pool process running ``job_id``."""
+    backend = server.app.state.backend
+    deadline = time.monotonic() + 30
+    while (pid := backend.pid_of(job_id)) is None:
         assert time.monotonic() < deadline
-        time.sleep(0.05)
+        time.sleep(0.02)
+    assert pid in backend.pids
+    os.kill(pid, signal.SIGKILL)
+    return int(pid)
 
 
 def test_killed_worker_job_is_retried_and_others_are_unaffected(
     server: LiveServer, api: httpx.Client
 ) -> None:
     victim = submit(api, long_request(1.5))
-    wait_running_with_progress(api, victim["id"])
+    wait_attempt(api, victim["id"], 1)
     bystanders = [submit(api, grid_request("astar", seed=200 + i)) for i in range(6)]
-    old = server.app.state.backend.pids
-    killed = kill_busy_worker(server)
-    assert killed in old
-    assert api.get("/livez").status_code == 200
+    killed = kill_worker_of(server, victim["id"])
+    assert api.get("/livez").status_code == 200  # the service answers throughout
     assert api.get(f"/v1/jobs/{victim['id']}").status_code == 200
     done = wait_for(api, victim["id"])
     assert done["state"] == "succeeded" and done["attempts"] == 2, done
     for job in bystanders:
         assert wait_for(api, job["id"])["state"] == "succeeded"
     assert api.get("/readyz").status_code == 200
-    assert not set(server.app.state.backend.pids) & {killed}
+    assert killed not in server.app.state.backend.pids
 
 
 def test_a_job_whose_worker_dies_twice_fails_with_worker_lost(
     server: LiveServer, api: httpx.Client
 ) -> None:
     victim = submit(api, long_request(30.0))
-    for death in (1, 2):
-        wait_running_with_progress(api, victim["id"])
-        old = server.app.state.backend.pids
-        kill_busy_worker(server)
-        if death == 1:
-            wait_new_pool(server, old, api)
+    bystander = submit(api, long_request(30.0))  # on the other worker, both times
+    for attempt in (1, 2):
+        wait_attempt(api, victim["id"], attempt)
+        wait_attempt(api, bystander["id"], attempt)
+        kill_worker_of(server, victim["id"])
+        assert api.get("/livez").status_code == 200
     done = wait_for(api, victim["id"])
     assert done["state"] == "failed" and done["error"]["code"] == "WORKER_LOST"
     assert done["attempts"] == 2 and done["result"] is None
+    # The bystander's process was only terminated by the broken pool: resubmitted each time,
+    # never counted as a death, so it runs a third time (and is cancelled here to save time).
+    wait_attempt(api, bystander["id"], 3)
+    api.post(f"/v1/jobs/{bystander['id']}/cancel")
+    assert wait_for(api, bystander["id"])["state"] == "cancelled"
     # The pool works again afterwards.
     assert wait_for(api, submit(api, grid_request("astar"))["id"])["state"] == "succeeded"
     assert api.post("/v1/plan", json=grid_request("astar")).status_code == 200
