@@ -122,6 +122,7 @@ class JobManager:
         self._free = workers
         self._pending: deque[str] = deque()  # queued job ids, FIFO
         self._sync_waiters: deque[asyncio.Future[None]] = deque()
+        self._admitting = 0  # submissions admitted, being stored
         self._live: dict[str, _Live] = {}
         self._tasks: set[asyncio.Task[None]] = set()
         self._running: dict[str, asyncio.Task[None]] = {}
@@ -170,7 +171,7 @@ class JobManager:
 
     def waiting(self) -> int:
         """Jobs and ``/v1/plan`` calls waiting for a pool slot."""
-        return len(self._pending) + len(self._sync_waiters)
+        return len(self._pending) + len(self._sync_waiters) + self._admitting
 
     def retry_after_s(self) -> int:
         """Seconds until a slot is likely free: the queue drained at the mean run time."""
@@ -215,7 +216,11 @@ class JobManager:
             idempotency_key=idempotency_key,
         )
         task = self.codec.task(job_id, request, parsed)  # 422 if invalid or over a limit
-        stored, created = await self.store.create(record)
+        self._admitting += 1  # holds its queue place while the store writes
+        try:
+            stored, created = await self.store.create(record)
+        finally:
+            self._admitting -= 1
         if not created:  # a concurrent request claimed the key first
             return self._check_replay(stored, digest), False
         self._live[job_id] = _Live(stored, task)
