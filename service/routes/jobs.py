@@ -183,7 +183,14 @@ async def delete_job(job_id: JobId, manager: Manager) -> Response:
     "/{job_id}/events",
     response_class=EventSourceResponse,
     summary="Follow a job as Server-Sent Events",
-    responses={404: _PROBLEM},
+    responses={
+        200: {
+            "description": "text/event-stream: `state` (JobSummary JSON), `progress` "
+            "(JobProgress JSON), then `result` (PlanResultModel JSON) and/or `error` "
+            "(ProblemDetails JSON); the stream then closes."
+        },
+        404: _PROBLEM,
+    },
 )
 async def job_events(
     job_id: JobId, manager: Manager, known: Annotated[JobRecord, Depends(existing_job)]
