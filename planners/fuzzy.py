@@ -11,7 +11,7 @@ Field", IJECE 6(1), 2016 (``shared/seeds/001_d48d1542b73ab44c.txt``). The tree i
   distance from the cell centre to the union of its cell squares.
 - ``K_A`` and ``K_R`` default to the map (the paper gives no values): ``K_A = cap / diagonal``
   so ``K_A·R_G`` spans [0, cap]; ``K_R = cap·r/2`` so ``K_R/R_O`` is the cap half a cell from an
-  obstacle and below cap/10 beyond five cells.
+  obstacle and cap/10 five cells away.
 - The agent loop is not printed: it faces the goal, reads A at the five looks (left, 45° left,
   front, 45° right, right), asks the tree for a direction and moves to the free look nearest
   to it; a look it may not enter (blocked, off the map, a diagonal that would cut a corner) is
@@ -21,10 +21,11 @@ Field", IJECE 6(1), 2016 (``shared/seeds/001_d48d1542b73ab44c.txt``). The tree i
   cell's value per visit so it climbs out of basins, and gives up after ``max_steps``. Both
   report ``LOCAL_MINIMUM`` with the partial trajectory; only reaching the goal cell is SOLVED.
 
-Strategy: the matrix is numpy over the whole grid; each component's distance is one Euclidean
-distance transform on the half-cell lattice (the point of a square nearest to a cell centre
-is a corner, an edge midpoint or the centre, all half-cell lattice points), so it is exact.
-The walk is a resumable numba kernel run in chunks between budget checks.
+Strategy: the matrix is numpy over the whole grid; each component's distance is one exact
+Euclidean distance transform on the half-cell lattice (the point of a square nearest to a cell
+centre is a corner, an edge midpoint or the centre, all lattice points), compiled with numba
+as a row pass and a lower-envelope column pass. The walk is a resumable numba kernel run in
+chunks between budget checks.
 """
 
 from __future__ import annotations
