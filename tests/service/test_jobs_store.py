@@ -1,0 +1,115 @@
+"""The SQLite job store on its own: a real file, reopened between steps."""
+
+from __future__ import annotations
+
+import asyncio
+import sqlite3
+import time
+from collections.abc import Awaitable, Callable
+from pathlib import Path
+from typing import Any, TypeVar
+
+from service.store import JobRecord, JobState, SqliteJobStore
+
+T = TypeVar("T")
+
+
+def run(db: Path, scenario: Callable[[SqliteJobStore], Awaitable[T]]) -> T:
+    async def main() -> T:
+        store = SqliteJobStore(db)
+        await store.open()
+        try:
+            return await scenario(store)
+        finally:
+            await store.close()
+
+    return asyncio.run(main())
+
+
+def job(job_id: str, key: str | None = None, **fields: Any) -> JobRecord:
+    return JobRecord(job_id, "astar", {"algorithm": "astar"}, "digest", key, **fields)
+
+
+def test_jobs_are_durable_in_a_wal_file(tmp_path: Path) -> None:
+    db = tmp_path / "sub" / "jobs.sqlite3"  # the folder is created
+    run(db, lambda s: s.create(job("a", progress={"iteration": 3})))
+    got = run(db, lambda s: s.get("a"))
+    assert got is not None and got.id == "a" and got.state is JobState.QUEUED
+    assert got.request == {"algorithm": "astar"} and got.progress == {"iteration": 3}
+    with sqlite3.connect(db) as conn:
+        assert conn.execute("PRAGMA journal_mode").fetchone() == ("wal",)
+
+
+def test_idempotency_key_is_claimed_once_even_concurrently(tmp_path: Path) -> None:
+    async def scenario(store: SqliteJobStore) -> list[tuple[str, bool]]:
+        made = await asyncio.gather(*(store.create(job(f"j{i}", "k")) for i in range(10)))
+        return [(record.id, created) for record, created in made]
+
+    made = run(tmp_path / "jobs.sqlite3", scenario)
+    assert sum(created for _, created in made) == 1
+    assert len({job_id for job_id, _ in made}) == 1
+
+
+def test_expired_jobs_are_gone_and_give_their_key_up(tmp_path: Path) -> None:
+    db = tmp_path / "jobs.sqlite3"
+    past = time.time() - 1
+
+    async def scenario(store: SqliteJobStore) -> None:
+        old = job("old", "k", state=JobState.SUCCEEDED, finished_at=past - 1, expires_at=past)
+        await store.create(old)
+        await store.create(job("live", state=JobState.SUCCEEDED, expires_at=time.time() + 60))
+        assert await store.get("old") is None
+        assert await store.by_idempotency_key("k") is None
+        assert [r.id for r in (await store.page(limit=10)).items] == ["live"]
+        fresh, created = await store.create(job("new", "k"))
+        assert created and fresh.id == "new"
+        assert await store.purge_expired(time.time()) == 0  # "old" went with its key
+        await store.update(job("live", state=JobState.SUCCEEDED, expires_at=past))
+        assert await store.purge_expired(time.time()) == 1
+
+    run(db, scenario)
+
+
+def test_pages_are_newest_first_with_a_cursor_and_a_state_filter(tmp_path: Path) -> None:
+    async def scenario(store: SqliteJobStore) -> None:
+        for i in range(7):
+            await store.create(job(f"j{i}", state=JobState.FAILED if i % 2 else JobState.QUEUED))
+        first = await store.page(limit=3)
+        second = await store.page(limit=3, cursor=first.next_cursor)
+        last = await store.page(limit=3, cursor=second.next_cursor)
+        assert [r.id for r in first.items + second.items + last.items] == [
+            f"j{i}" for i in range(6, -1, -1)
+        ]
+        assert last.next_cursor is None
+        failed = await store.page(limit=10, state=JobState.FAILED)
+        assert [r.id for r in failed.items] == ["j5", "j3", "j1"]
+
+    run(tmp_path / "jobs.sqlite3", scenario)
+
+
+def test_recover_requeues_running_jobs_counting_the_lost_run(tmp_path: Path) -> None:
+    db = tmp_path / "jobs.sqlite3"
+
+    async def setup(store: SqliteJobStore) -> None:
+        await store.create(job("queued"))
+        await store.create(job("running", state=JobState.RUNNING, attempts=1))
+        await store.create(job("done", state=JobState.SUCCEEDED))
+
+    run(db, setup)
+    recovered = run(db, lambda s: s.recover())
+    assert [(r.id, r.state, r.worker_deaths) for r in recovered] == [
+        ("queued", JobState.QUEUED, 0),
+        ("running", JobState.QUEUED, 1),
+    ]
+    done = run(db, lambda s: s.get("done"))
+    assert done is not None and done.state is JobState.SUCCEEDED
+
+
+def test_update_and_delete_report_missing_jobs(tmp_path: Path) -> None:
+    async def scenario(store: SqliteJobStore) -> None:
+        assert not await store.update(job("ghost"))
+        await store.create(job("a"))
+        assert await store.delete("a") and not await store.delete("a")
+        assert await store.ping()
+
+    run(tmp_path / "jobs.sqlite3", scenario)
