@@ -11,7 +11,7 @@ import pytest
 from planners.grid import GridEnv
 from planners.params import NoParams
 from planners.polygons import PolygonEnv
-from planners.problem import Budget, InvalidInput, PlanResult, Problem, Status
+from planners.problem import Budget, InvalidInput, Motion, PlanResult, Problem, Status
 from planners.registry import REGISTRY, PlannerSpec
 from planners.runner import reachable, run
 
@@ -61,14 +61,12 @@ def test_unreachable_is_proved_before_planning(monkeypatch: pytest.MonkeyPatch) 
     assert result.status is Status.NO_VALID_PATH and plan.calls == 0
 
 
-def test_corner_cutting_changes_connectivity() -> None:
+def test_a_diagonal_pinch_never_connects() -> None:
+    """Corner cutting may pass one blocked side, never between two blocked cells that touch
+    only at a corner (the shared line-of-sight rule)."""
     env = GridEnv.from_rows([".#", "#."])
-    from planners.problem import Motion
-
-    strict = Problem(env, (0.5, 1.5), (1.5, 0.5))
-    cutting = Problem(env, (0.5, 1.5), (1.5, 0.5), motion=Motion(8, True))
-    assert not reachable(env, strict)
-    assert reachable(env, cutting)
+    for motion in (Motion(8, False), Motion(8, True), Motion(4, False)):
+        assert not reachable(env, Problem(env, (0.5, 1.5), (1.5, 0.5), motion=motion))
 
 
 def test_robot_radius_inflates_before_endpoint_checks(monkeypatch: pytest.MonkeyPatch) -> None:
