@@ -126,6 +126,11 @@ class Budget:
             return Status.TIMEOUT
         return None
 
+    def remainder(self) -> Budget:
+        """A budget for follow-up work: the time left and the same cancel flag, no progress."""
+        left = None if self.deadline is None else self.remaining_s()
+        return Budget(left, stop=self._stop)
+
     def report(self, iteration: int, best_length: float | None) -> None:
         if self._progress is not None:
             self._progress(Progress(iteration, best_length, self.elapsed_ms()))

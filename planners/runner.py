@@ -177,19 +177,25 @@ def run(
         result.iterations = result.convergence.iterations
         result.best_iteration = result.convergence.best_iteration()
     if compare_optimal and result.length is not None:
-        optimum = optimal_length(problem, any_angle=spec.any_angle or spec.kind != "grid")
+        any_angle = spec.any_angle or spec.kind != "grid"
+        optimum = optimal_length(problem, any_angle=any_angle, budget=budget.remainder())
         if optimum is not None:
             result.optimal = optimum
             result.optimality_gap = metrics.optimality_gap(result.length, optimum)
+        else:
+            result.warnings.append("optimum not computed within the time limit")
     return finish(result)
 
 
-def optimal_length(problem: Problem, *, any_angle: bool) -> float | None:
-    """A* length (grid paths) or visibility-graph length (any-angle and polygon paths)."""
+def optimal_length(
+    problem: Problem, *, any_angle: bool, budget: Budget | None = None
+) -> float | None:
+    """A* length (grid paths) or visibility-graph length (any-angle and polygon paths), within
+    ``budget`` (the rest of the request's time); None when it could not be computed."""
     reference = "visibility_graph" if any_angle else "astar"
     if reference not in REGISTRY:
         return None
-    result = run(reference, problem, seed=0, budget=Budget(60.0))
+    result = run(reference, problem, seed=0, budget=budget)
     return result.length if result.status is Status.SOLVED else None
 
 

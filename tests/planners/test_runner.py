@@ -94,3 +94,16 @@ def test_unknown_algorithm_is_invalid_planner() -> None:
     with pytest.raises(InvalidInput) as info:
         run("no_such_planner", Problem(GRID, (0.5, 0.5), (2.5, 2.5)))
     assert info.value.code == "INVALID_PLANNER"
+
+
+def test_compare_optimal_reports_the_gap(monkeypatch: pytest.MonkeyPatch) -> None:
+    centres = GRID.cell_centers(np.array([[2, 0], [2, 1], [2, 2], [1, 2], [0, 2]]))
+    register(monkeypatch, Recorder(centres))
+    result = run("fake", Problem(GRID, (0.5, 0.5), (2.5, 2.5)), compare_optimal=True)
+    assert result.optimal == pytest.approx(4.0)  # A* on the 3x3 ring: four orthogonal steps
+    assert result.optimality_gap == pytest.approx(0.0)
+    polls = iter([False])  # cancelled right after the planner ran: no time for the optimum
+    late = Budget(60.0, stop=lambda: next(polls, True))
+    cut = run("fake", Problem(GRID, (0.5, 0.5), (2.5, 2.5)), compare_optimal=True, budget=late)
+    assert cut.status is Status.SOLVED and cut.optimal is None
+    assert "optimum not computed within the time limit" in cut.warnings
