@@ -34,7 +34,7 @@ IdempotencyKey = Annotated[
 _PROBLEM = {"model": ProblemDetails, "content": {PROBLEM_JSON: {}}}
 
 
-def jobs_manager(request: Request) -> JobManager:
+async def jobs_manager(request: Request) -> JobManager:  # async: no threadpool hop per request
     manager: JobManager = request.app.state.jobs
     return manager
 
