@@ -10,9 +10,10 @@ temporary directory, loopback only) and drives ``--clients`` concurrent closed-l
   aco/jobs     the same through jobs
 
 Beside it (``*/bare``) the same plans run through a bare ``ProcessPoolExecutor`` of the same
-size (numba warmed, the Problem built once, no HTTP, no JSON, no store) with as many tasks in
-flight as there are clients. Every case runs in ``--rounds`` slices that alternate with the
-bare pool's, so that other load on the machine weighs on both sides alike.
+size (numba warmed, the Problem built once, the PlanResult sent back; no HTTP, no JSON, no
+store) with as many tasks in flight as there are clients. Every case runs in ``--rounds``
+slices that alternate with the bare pool's, so that other load on the machine weighs on both
+sides alike.
 
 Every job id is read back at the end: "lost" counts jobs that are missing or not
 ``succeeded``, and GET /v1/jobs must list exactly the submitted jobs. Peak memory is the
@@ -51,7 +52,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from planners.problem import Budget, Status  # noqa: E402
+from planners.problem import Budget, PlanResult, Status  # noqa: E402
 from planners.registry import REGISTRY  # noqa: E402
 from planners.runner import run, warm_up  # noqa: E402
 from schemas.requests import parse_request  # noqa: E402
@@ -419,8 +420,8 @@ def audit_jobs(base: str, phases: list[Phase]) -> int:
 # -- the bare pool -----------------------------------------------------------------------------
 
 
-def _bare_plan(name: str, problem: Any, params: dict[str, Any], seed: int) -> bool:
-    return run(name, problem, params, seed=seed, budget=Budget(60.0)).status is Status.SOLVED
+def _bare_plan(name: str, problem: Any, params: dict[str, Any], seed: int) -> PlanResult:
+    return run(name, problem, params, seed=seed, budget=Budget(60.0))  # the whole result back
 
 
 def bare_pool(workers: int) -> concurrent.futures.ProcessPoolExecutor:
@@ -441,7 +442,7 @@ def bare_slice(
     request = parse_request(body)
     args = (request.algorithm, to_problem(request), request.params.model_dump(), 1)
     stop_at = time.perf_counter() + seconds
-    in_flight: dict[concurrent.futures.Future[bool], float] = {}
+    in_flight: dict[concurrent.futures.Future[PlanResult], float] = {}
     t0 = time.perf_counter()
     while in_flight or time.perf_counter() < stop_at:
         while len(in_flight) < in_flight_max and time.perf_counter() < stop_at:
@@ -449,7 +450,7 @@ def bare_slice(
         done, _ = concurrent.futures.wait(in_flight, return_when="FIRST_COMPLETED")
         for future in done:
             started = in_flight.pop(future)
-            if future.result():
+            if future.result().status is Status.SOLVED:
                 phase.latencies.append(time.perf_counter() - started)
             else:
                 phase.errors += 1
