@@ -12,9 +12,12 @@ Seed 004: "Improved Ant Colony Hybrid Algorithm for Robot Path Planning". Repair
 - Pheromone clipped to ``[τ_min, τ_max]`` so the signed Δτ never makes it negative.
 - ``τ_floor`` added to the printed initial pheromone so no cell starts at zero; option
   ``corridor`` implements the seed's stated intent (more pheromone near the line S–G).
-Extensions: ``pheromone="edge"`` (τ per directed move; default per cell as §4 says) and the
+Extensions: ``pheromone="edge"`` (τ per directed move; default per cell as §4 says); the
 elite: with smoothing on, the 8 shortest distinct walks are smoothed and the shortest result
-is returned (the best walk first, so the final path is never longer than ``raw``).
+is returned (the best walk first, so the final path is never longer than ``raw``); and
+``refine`` (default on): the printed triplet deletion keeps only cell centres (+4.9 % over the
+any-angle optimum even on the A* path), so the smoothed path is then string-pulled onto the
+obstacle corners by ``metrics.refine`` – never longer, same line of sight, endpoints fixed.
 Defaults the seed does not give: τ_min 0.02, τ_max 20, corridor σ 3 cells, angle_power 1
 (chosen on the 20×20 maps of ``shared/benchmarks/seeds``).
 Geometry of the field and the initial pheromone is in cell units (resolution-free); path
@@ -23,17 +26,29 @@ lengths in the heuristic and the update are in metres.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, replace
 
 import numpy as np
 from scipy import ndimage
 
+from planners import metrics
 from planners.aco.core import ColonyRules, run_colony
-from planners.aco.lattice import ELITE, Lattice, grid_result, lattice, trivial_result
+from planners.aco.lattice import (
+    ELITE,
+    Lattice,
+    grid_result,
+    lattice,
+    line_of_sight,
+    trivial_result,
+)
+from planners.grid import GridEnv
 from planners.params import param
 from planners.problem import Budget, InvalidInput, PlanResult, Problem
 
 PHEROMONE_SHAPES = ("seed", "corridor", "uniform")
+NUDGE = 1e-6  # cells: how far a vertex on a cell boundary is pushed to find its free cell
+SNAP = 1e-4  # cells: a refined coordinate this close to a grid line is offered the line
 
 
 @dataclass(frozen=True)
@@ -110,6 +125,11 @@ class AcoHybridParams:
         True,
         doc="Secondary path optimisation (seed 004): drop the middle "
         "of every triplet whose ends see each other, until nothing changes.",
+    )
+    refine: bool = param(
+        True,
+        doc="Our extension beyond seed 004's printed optimisation: string-pull the smoothed "
+        "path onto the obstacle corners (metrics.refine); needs smooth.",
     )
 
 
@@ -272,4 +292,53 @@ def plan(
         budget=budget,
         elite_size=ELITE if params.smooth else 1,
     )
-    return grid_result(lat, run, smooth=params.smooth, iterations=params.iterations)
+    result = grid_result(lat, run, smooth=params.smooth, iterations=params.iterations)
+    if params.smooth and params.refine and result.path is not None:
+        result = refined(lat.env, result)
+    return result
+
+
+def refined(env: GridEnv, result: PlanResult) -> PlanResult:
+    """``result`` with its smoothed path string-pulled by ``metrics.refine`` under the grid's
+    line of sight, bends snapped to lattice points; ``raw`` stays the colony's walk."""
+    assert result.path is not None
+    tol = metrics.REFINE_TOL * env.resolution  # in cells, like the line of sight's rounding
+    path = metrics.refine(result.path, line_of_sight(env), snap=lattice_snap(env), tol=tol)
+    return replace(result, path=path, cells=vertex_cells(env, path))
+
+
+def lattice_snap(
+    env: GridEnv, within: float = SNAP
+) -> Callable[[tuple[float, float]], tuple[float, float]]:
+    """Round each coordinate of a world point lying ``within`` cells of a grid line onto it
+    (shortest grid paths bend at cell corners; the exact corner keeps the length exact)."""
+    ox, oy = env.origin
+    res = env.resolution
+
+    def onto_line(value: float, origin: float) -> float:
+        cells = (value - origin) / res
+        line = round(cells)
+        return origin + line * res if abs(cells - line) < within else value
+
+    def snap(point: tuple[float, float]) -> tuple[float, float]:
+        return onto_line(point[0], ox), onto_line(point[1], oy)
+
+    return snap
+
+
+def vertex_cells(env: GridEnv, path: np.ndarray) -> np.ndarray:
+    """``(N, 2)`` row, col of a free cell whose closure holds each vertex (a bend on a corner
+    touches blocked cells too).
+
+    Strategy: try the containing cell of the vertex nudged by ``±NUDGE`` cells along each axis,
+    all vertices at once, and keep the first nudge that lands in a free cell."""
+    h, w = env.shape
+    uv = env.to_grid_coords(path)
+    cells = np.full((len(uv), 2), -1, dtype=np.int64)
+    for du, dv in ((0.0, 0.0), (-1, -1), (1, -1), (-1, 1), (1, 1)):
+        guess = uv + NUDGE * np.array([du, dv])
+        row = np.clip(np.floor(guess[:, 1]), 0, h - 1).astype(np.int64)
+        col = np.clip(np.floor(guess[:, 0]), 0, w - 1).astype(np.int64)
+        take = (cells[:, 0] < 0) & ~env.blocked[row, col]
+        cells[take] = np.column_stack([row, col])[take]
+    return cells
