@@ -144,5 +144,16 @@ def test_jobs_survive_a_sigkill_of_the_service(tmp_path: Path) -> None:
         assert len(interrupted) == 2  # the two that were running ran again, from the start
         listed = second.client.get("/v1/jobs", params={"limit": 100}).json()["items"]
         assert sorted(j["id"] for j in listed) == sorted(ids)  # none lost, none duplicated
+        # A graceful stop (SIGTERM) stores running jobs back as queued, without a death.
+        late = [submit(second.client, long_request(20.0, seed=50 + i)) for i in range(2)]
+        while not all(second.client.get(f"/v1/jobs/{i}").json()["progress"] for i in late):
+            assert time.monotonic() < deadline
+            time.sleep(0.05)
     finally:
         second.stop()
+    with sqlite3.connect(db) as conn:
+        rows = conn.execute(
+            f"SELECT state, attempts, worker_deaths FROM jobs WHERE id IN ({','.join('?' * 2)})",
+            late,
+        ).fetchall()
+    assert rows == [("queued", 1, 0), ("queued", 1, 0)]
