@@ -218,36 +218,33 @@ def segment_free_uv(blocked: np.ndarray, u0: float, v0: float, u1: float, v1: fl
                 if not _is_blocked(blocked, r, c):
                     return True
         return False
-    # Parameters of all integer crossings, plus the ends.
+    # Integer crossings of u and of v, each an increasing sequence in t, merged on the fly.
     nu = 0
+    u_first = 0
+    u_step = 1
     if abs(du) > 1e-12:
         lo = int(np.floor(min(u0, u1))) + 1
         hi = int(np.ceil(max(u0, u1))) - 1
         nu = max(0, hi - lo + 1)
+        u_first, u_step = (lo, 1) if du > 0 else (hi, -1)
     nv = 0
+    v_first = 0
+    v_step = 1
     if abs(dv) > 1e-12:
         lo_v = int(np.floor(min(v0, v1))) + 1
         hi_v = int(np.ceil(max(v0, v1))) - 1
         nv = max(0, hi_v - lo_v + 1)
-    ts = np.empty(nu + nv + 2)
-    ts[0] = 0.0
-    ts[1] = 1.0
-    k = 2
-    if nu > 0:
-        for i in range(nu):
-            ts[k] = (lo + i - u0) / du
-            k += 1
-    if nv > 0:
-        for i in range(nv):
-            ts[k] = (lo_v + i - v0) / dv
-            k += 1
-    ts.sort()
+        v_first, v_step = (lo_v, 1) if dv > 0 else (hi_v, -1)
     on_vline = abs(du) <= 1e-12 and _near_int(u0)
     on_hline = abs(dv) <= 1e-12 and _near_int(v0)
     length = np.hypot(du, dv)
-    for i in range(ts.shape[0] - 1):
-        ta = ts[i]
-        tb = ts[i + 1]
+    iu = 0
+    iv = 0
+    ta = 0.0
+    while True:
+        tu = (u_first + u_step * iu - u0) / du if iu < nu else 2.0
+        tv = (v_first + v_step * iv - v0) / dv if iv < nv else 2.0
+        tb = min(tu, tv, 1.0)
         if (tb - ta) * length > 1e-9:
             tm = 0.5 * (ta + tb)
             um = u0 + tm * du
@@ -264,19 +261,25 @@ def segment_free_uv(blocked: np.ndarray, u0: float, v0: float, u1: float, v1: fl
                     return False
             elif _is_blocked(blocked, int(np.floor(vm)), int(np.floor(um))):
                 return False
-        if i > 0:
-            # Interior split point: a lattice point when both coordinates are integers.
-            up = u0 + ta * du
-            vp = v0 + ta * dv
-            if _near_int(up) and _near_int(vp):
-                c = int(np.round(up))
-                r = int(np.round(vp))
-                nw = _is_blocked(blocked, r - 1, c - 1)
-                ne = _is_blocked(blocked, r - 1, c)
-                sw = _is_blocked(blocked, r, c - 1)
-                se = _is_blocked(blocked, r, c)
-                if (nw and se and not ne and not sw) or (ne and sw and not nw and not se):
-                    return False
+        if tb >= 1.0:
+            break
+        # Interior split point: a lattice point when both coordinates are integers.
+        up = u0 + tb * du
+        vp = v0 + tb * dv
+        if _near_int(up) and _near_int(vp):
+            c = int(np.round(up))
+            r = int(np.round(vp))
+            nw = _is_blocked(blocked, r - 1, c - 1)
+            ne = _is_blocked(blocked, r - 1, c)
+            sw = _is_blocked(blocked, r, c - 1)
+            se = _is_blocked(blocked, r, c)
+            if (nw and se and not ne and not sw) or (ne and sw and not nw and not se):
+                return False
+        if tu <= tv:
+            iu += 1
+        else:
+            iv += 1
+        ta = tb
     return True
 
 

@@ -144,7 +144,11 @@ def run(
     given = native_env(problem, given_kind, join_style=spec.join_style)
     status = endpoint_status(given, problem)
     if status is None:
-        env = native_env(problem, spec.kind, join_style=spec.join_style, max_cells=max_cells)
+        env = (
+            given
+            if spec.kind == given_kind
+            else native_env(problem, spec.kind, join_style=spec.join_style, max_cells=max_cells)
+        )
         status = endpoint_status(env, problem)
         if status is not None and env is not given:
             status_msg = "after rasterisation; try a finer raster_resolution"
@@ -164,7 +168,7 @@ def run(
         path = np.asarray(result.path, dtype=float)
         if isinstance(env, GridEnv):
             path = stitch(path, problem, reached=result.status is Status.SOLVED)
-        if not given.path_free(path) or not env.path_free(path):
+        if not given.path_free(path) or (env is not given and not env.path_free(path)):
             raise RuntimeError(f"planner {name!r} returned a colliding path")  # a bug, never hide
         result.path = path
         result.length = metrics.length(path)
