@@ -73,15 +73,31 @@ def aco_map() -> list[str]:
     return [("." * 2 + "#" * 26 + "." * 2) if r % 6 == 3 else "." * 30 for r in range(30)]
 
 
-def requests() -> dict[str, dict[str, Any]]:
+MOVINGAI = ROOT.parent / "shared" / "benchmarks" / "movingai"
+
+
+def movingai_astar() -> dict[str, Any]:
+    """Moving AI random-64-64-10, its longest scenario line (as benchmarks/service.py)."""
+    lines = (MOVINGAI / "random-64-64-10.map").read_text().splitlines()
+    rows = lines[lines.index("map") + 1 :]
+    scen = (MOVINGAI / "random-64-64-10-even-1.scen").read_text().splitlines()[1:]
+    fields = max((line.split("\t") for line in scen), key=lambda f: float(f[8]))
+    sx, sy, gx, gy = (int(v) for v in fields[4:8])
+    h = len(rows)  # Moving AI (x, y) is (column, row from the top); world y points up
+    return {"map": {"kind": "grid", "rows": rows}, "start": [sx + 0.5, h - sy - 0.5],
+            "goal": [gx + 0.5, h - gy - 0.5], "algorithm": "astar", "seed": 1}  # fmt: skip
+
+
+def requests(astar: str = "random32") -> dict[str, dict[str, Any]]:
+    small = {
+        "map": {"kind": "grid", "rows": astar_map()},
+        "start": [0.5, 31.5],
+        "goal": [31.5, 0.5],
+        "algorithm": "astar",
+        "seed": 1,
+    }
     return {
-        "astar": {
-            "map": {"kind": "grid", "rows": astar_map()},
-            "start": [0.5, 31.5],
-            "goal": [31.5, 0.5],
-            "algorithm": "astar",
-            "seed": 1,
-        },
+        "astar": small if astar == "random32" else movingai_astar(),
         "aco": {
             "map": {"kind": "grid", "rows": aco_map()},
             "start": [0.5, 29.5],
@@ -469,13 +485,19 @@ def main() -> None:
         "--client", choices=["raw", "httpx"], default="raw", help="load generator's HTTP client"
     )
     parser.add_argument(
+        "--astar",
+        choices=["random32", "movingai64"],
+        default="random32",
+        help="A* map: 32x32 random 20 %% (default) or Moving AI random-64-64-10 (longest line)",
+    )
+    parser.add_argument(
         "--rounds", type=int, default=5, help="slices per phase, interleaved with the bare pool"
     )
     args = parser.parse_args()
     per_phase = args.seconds / 4
     slice_s = per_phase / args.rounds
     lean = args.client == "raw"
-    bodies = requests()
+    bodies = requests(args.astar)
 
     # HTTP and bare-pool slices alternate, so that other load on the machine hits both alike.
     phases = {f"{c}/{k}": Phase(f"{c}/{k}") for c in bodies for k in ("plan", "jobs", "bare")}
@@ -512,8 +534,8 @@ def main() -> None:
     print(
         f"load: {args.clients} concurrent {args.client} clients, {per_phase:g} s per case "
         f"({args.rounds} slices interleaved with the bare pool's), "
-        f"pool of {args.workers} on {os.cpu_count()} CPUs, loopback; A*: 32x32 grid, 20 % "
-        f"obstacles; ACO: {ACO} ants=10 iterations=20, 30x30 grid"
+        f"pool of {args.workers} on {os.cpu_count()} CPUs, loopback; A*: {args.astar}; "
+        f"ACO: {ACO} ants=10 iterations=20, 30x30 grid"
     )
     print(HEADER)
     for phase in phases.values():
