@@ -1,5 +1,5 @@
 """``aco_hybrid`` (ALGORITHMS.md §4): hand-checked formulas (initial pheromone, angle factor,
-potential field, one deposit) and the seed maps over 20 fixed seeds."""
+potential field, one deposit), the seed maps over 20 fixed seeds, and refine (string pulling)."""
 
 from __future__ import annotations
 
@@ -13,7 +13,7 @@ from planners.aco import hybrid
 from planners.aco.core import run_colony
 from planners.aco.lattice import grid_lattice, lattice
 from planners.grid import GridEnv, motion_offsets
-from planners.problem import Budget, Motion, Status
+from planners.problem import Budget, Motion, Problem, Status
 from tests.planners.test_aco import MAPS, check_history, seed_map
 
 # -- initial pheromone -----------------------------------------------------------------------
@@ -143,16 +143,22 @@ def test_pheromone_stays_within_bounds() -> None:
 @pytest.mark.parametrize("map_index", [0, 1])
 def test_raw_path_near_the_grid_optimum_and_smoothing_only_shortens(map_index: int) -> None:
     problem, optimum = seed_map(MAPS[map_index])
-    near = 0
+    any_angle = runner.run("visibility_graph", problem, seed=0).length
+    assert any_angle is not None
+    near, gaps = 0, []
     for seed in range(20):
         result = runner.run("aco_hybrid", problem, seed=seed)
         assert result.status is Status.SOLVED
         check_history(result)
         assert result.raw.length >= optimum - 1e-9
         near += result.raw.length <= 1.05 * optimum
-        assert result.length <= result.raw.length + 1e-9
+        assert any_angle - 1e-9 <= result.length <= result.raw.length + 1e-9
         assert problem.env.path_free(result.path)
+        gaps.append(result.length / any_angle - 1)
     assert near >= 18
+    # With refine the colony's homotopy class is pulled taut: most runs find the optimum's
+    # class and are then exact (measured medians over these seeds: +0.01 % and 0.0 %).
+    assert float(np.median(gaps)) <= 0.005
 
 
 @pytest.mark.parametrize("shape", ["seed", "corridor", "uniform"])
@@ -161,3 +167,40 @@ def test_every_initial_pheromone_option_plans(shape: str) -> None:
     result = runner.run("aco_hybrid", problem, {"initial_pheromone": shape}, seed=0)
     assert result.status is Status.SOLVED and result.raw.length <= 1.1 * optimum
     assert result.params["initial_pheromone"] == shape
+
+
+# -- refine: string pulling after the printed secondary optimisation ------------------------
+
+
+@pytest.mark.parametrize("map_index", [0, 1])
+def test_refine_only_shortens_the_smoothed_path_and_keeps_raw(map_index: int) -> None:
+    problem, _ = seed_map(MAPS[map_index])
+    env = problem.env
+    assert isinstance(env, GridEnv)
+    for seed in range(4):
+        on = runner.run("aco_hybrid", problem, seed=seed)
+        off = runner.run("aco_hybrid", problem, {"refine": False}, seed=seed)
+        assert on.raw is not None and off.raw is not None
+        assert on.path is not None and off.path is not None
+        assert np.array_equal(on.raw.path, off.raw.path)  # raw stays the colony's walk
+        assert on.length is not None and off.length is not None
+        assert on.length <= off.length + 1e-12
+        # Without refine the bends are cell centres (the printed optimisation only).
+        assert np.all(env.to_grid_coords(off.path) % 1 == 0.5)
+        # Every vertex's cell is free and holds the vertex in its closure.
+        uv = env.to_grid_coords(on.path)
+        cells = np.asarray(on.cells)
+        assert len(cells) == len(uv) and not env.blocked[cells[:, 0], cells[:, 1]].any()
+        assert np.all((cells[:, ::-1] <= uv + 1e-9) & (uv <= cells[:, ::-1] + 1 + 1e-9))
+
+
+def test_refine_defaults_on_and_bends_on_cell_corners() -> None:
+    assert hybrid.AcoHybridParams().refine is True
+    # The wall covers world x in [1, 4], y in [1, 3]; from (0.5, 2.5) to (4.5, 2.5) the
+    # any-angle optimum goes over its top corners (1, 3) and (4, 3): length 3 + √2.
+    env = GridEnv.from_rows([".....", ".....", ".###.", ".###.", "....."])
+    problem = Problem(env, (0.5, 2.5), (4.5, 2.5))
+    result = runner.run("aco_hybrid", problem, {"ants": 10, "iterations": 10}, seed=0)
+    assert result.status is Status.SOLVED and result.path is not None
+    assert result.path.tolist() == [[0.5, 2.5], [1.0, 3.0], [4.0, 3.0], [4.5, 2.5]]
+    assert result.length == pytest.approx(3.0 + math.sqrt(2.0), abs=1e-12)
