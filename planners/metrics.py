@@ -74,6 +74,7 @@ def refine(
     snap: Callable[[Point], Point] | None = None,
     rounds: int = REFINE_ROUNDS,
     tol: float = REFINE_TOL,
+    stop: Callable[[], bool] | None = None,
 ) -> np.ndarray:
     """String pulling beyond the printed triplet deletion (our extension, not seed 004's):
     ``smooth``, then move every interior vertex towards the shortcut, then ``smooth`` again.
@@ -90,7 +91,8 @@ def refine(
     and every change must gain more than ``tol``, so the path never gets longer nor collides,
     and its endpoints stay. A vertex settles only where no move works – on an obstacle corner
     the path wraps – i.e. at the locally shortest (taut) path of its homotopy class. Sweeps stop
-    when nothing changes, after at most ``rounds``. ``visible`` gets ``(x, y)`` tuples.
+    when nothing changes, after at most ``rounds``, or when ``stop()`` (asked after each sweep,
+    e.g. the budget's deadline) says so. ``visible`` gets ``(x, y)`` tuples.
     """
     pts: list[Point] = [(float(x), float(y)) for x, y in smooth(path, visible)]
     for _ in range(rounds):
@@ -108,7 +110,7 @@ def refine(
                 moved = True
                 i += len(new) - 1
             i += 1
-        if not moved:
+        if not moved or (stop is not None and stop()):
             break
     return smooth(np.array(pts), visible)
 

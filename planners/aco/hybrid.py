@@ -294,16 +294,21 @@ def plan(
     )
     result = grid_result(lat, run, smooth=params.smooth, iterations=params.iterations)
     if params.smooth and params.refine and result.path is not None:
-        result = refined(lat.env, result)
+        result = refined(lat.env, result, stop=lambda: budget.timed_out() or budget.cancelled())
     return result
 
 
-def refined(env: GridEnv, result: PlanResult) -> PlanResult:
+def refined(
+    env: GridEnv, result: PlanResult, *, stop: Callable[[], bool] | None = None
+) -> PlanResult:
     """``result`` with its smoothed path string-pulled by ``metrics.refine`` under the grid's
-    line of sight, bends snapped to lattice points; ``raw`` stays the colony's walk."""
+    line of sight, bends snapped to lattice points; ``raw`` stays the colony's walk. ``stop``
+    (the budget's deadline) ends the sweeps early, with a path that is still never longer."""
     assert result.path is not None
     tol = metrics.REFINE_TOL * env.resolution  # in cells, like the line of sight's rounding
-    path = metrics.refine(result.path, line_of_sight(env), snap=lattice_snap(env), tol=tol)
+    path = metrics.refine(
+        result.path, line_of_sight(env), snap=lattice_snap(env), tol=tol, stop=stop
+    )
     return replace(result, path=path, cells=vertex_cells(env, path))
 
 

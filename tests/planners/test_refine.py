@@ -137,3 +137,19 @@ def test_random_maps_never_longer_collision_free_and_not_below_the_optimum(seed:
     assert np.array_equal(bends, np.round(bends))
     again = metrics.refine(taut, visible, snap=lattice_snap(env))
     assert again.tolist() == taut.tolist()
+
+
+def test_stop_ends_the_sweeps_early_with_a_valid_path() -> None:
+    walk = np.array([[0.5, 1.5], [0.5, 2.5], [1.5, 2.5], [2.5, 2.5], [3.5, 2.5], [3.5, 1.5]])
+    calls: list[int] = []
+
+    def stop() -> bool:
+        calls.append(1)
+        return True
+
+    early = metrics.refine(walk, visible_of(BAR), snap=lattice_snap(BAR), stop=stop)
+    full = refined(BAR, walk.tolist())
+    assert calls == [1]  # asked once, after the first sweep
+    assert BAR.path_free(early)
+    smoothed = metrics.length(metrics.smooth(walk, visible_of(BAR)))
+    assert metrics.length(full) <= metrics.length(early) < smoothed
