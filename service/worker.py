@@ -45,15 +45,17 @@ class Task:
 class _Channels:
     progress: Any = None  # multiprocessing.Queue of (task_id, Progress)
     cancel: Any = None  # multiprocessing.Array('b') of cancel flags, by slot
+    pids: Any = None  # multiprocessing.Array('i'): pid of the process running each slot's task
 
 
 _channels = _Channels()  # this worker process's handles (set once, by the initializer)
 
 
-def initialize(progress: Any, cancel: Any, warm: bool) -> None:
+def initialize(progress: Any, cancel: Any, warm: bool, pids: Any = None) -> None:
     """Pool initializer: keep the channels, then warm numba's compiled planners."""
     _channels.progress = progress
     _channels.cancel = cancel
+    _channels.pids = pids
     if warm:
         warm_up()
 
@@ -78,9 +80,10 @@ def execute(task: Task) -> PlanResult:
         def stop() -> bool:
             return bool(flags[slot])
 
+    pids = _channels.pids
+    if pids is not None and 0 <= slot < len(pids):  # which process runs it (crash triage)
+        pids[slot] = os.getpid()
     sender = _ProgressSender(task.task_id, _channels.progress)
-    if sender.queue is not None:  # tell the backend which process runs the task (crash triage)
-        sender.queue.put_nowait((task.task_id, os.getpid()))
     budget = Budget(task.time_limit_s, stop=stop, progress=sender.send if sender.queue else None)
     try:
         return run(

@@ -11,9 +11,10 @@
 - Cancel flags: a shared byte array (``service.worker``), one slot per submitted task; a slot is
   freed when the worker is done with its task, never earlier. The array outlives pool rebuilds.
 - A dead worker (``BrokenProcessPool``) fails every in-flight task with ``WorkerLost``; the pool
-  is rebuilt once per breakage, so the next ``run`` works. Every task reports its worker's pid
-  when it starts; ``WorkerLost.suspect`` is False for a task whose process was only terminated
-  by the pool (SIGTERM) after another one died, so callers can spare the innocent.
+  is rebuilt once per breakage, so the next ``run`` works. A worker writes its pid into its
+  task's slot of a shared int array when the task starts; ``WorkerLost.suspect`` is False for
+  a task whose process was only terminated by the pool (SIGTERM) after another one died, so
+  callers can spare the innocent.
 """
 
 from __future__ import annotations
@@ -59,20 +60,22 @@ class WorkerLost(Exception):
 class _Generation:
     """One pool with its own progress queue and reader thread."""
 
-    def __init__(self, ctx: Any, workers: int, cancel: Any, warm: bool, number: int) -> None:
+    def __init__(
+        self, ctx: Any, workers: int, cancel: Any, pids: Any, warm: bool, number: int
+    ) -> None:
         self.number = number
         self.progress: Any = ctx.Queue()
         self.pool = concurrent.futures.ProcessPoolExecutor(
             max_workers=workers,
             mp_context=ctx,
             initializer=worker.initialize,
-            initargs=(self.progress, cancel, warm),
+            initargs=(self.progress, cancel, warm, pids),
         )
         self.stopping = threading.Event()
         self.exit_codes: dict[int, int | None] | None = None  # taken when the pool broke
         self.reader: threading.Thread | None = None
 
-    def start_reader(self, dispatch: Callable[[str, list[Progress] | int], None]) -> None:
+    def start_reader(self, dispatch: Callable[[str, list[Progress]], None]) -> None:
         def read() -> None:
             while not self.stopping.is_set():
                 try:
@@ -127,7 +130,8 @@ class LocalBackend:
         self._free_slots = list(range(CANCEL_SLOTS - 1, -1, -1))
         self._slots: dict[str, int] = {}  # task_id → slot of its newest submission
         self._listeners: dict[str, Callable[[Progress], None]] = {}
-        self._task_pids: dict[str, int] = {}  # task_id → pid of the worker that started it
+        # pid of the worker running each slot's task (written by the worker at task start)
+        self._pids: Any = self._ctx.Array("i", CANCEL_SLOTS, lock=False)
         self._generation: _Generation | None = None
         self._count = 0
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -190,20 +194,18 @@ class LocalBackend:
             self._release(task.task_id, slot)
             await self._rebuild(generation)
             raise WorkerLost(f"the planning pool was broken: {exc}", suspect=False) from exc
-        future.add_done_callback(lambda _f: self._release_threadsafe(task.task_id, slot))
+        future.add_done_callback(lambda _f: self._ended(future, task.task_id, slot))
         try:
             return await asyncio.wrap_future(future)
         except asyncio.CancelledError:
             self._cancel[slot] = 1  # the caller gave up: stop the planner at its next check
             raise
         except BrokenProcessPool as exc:
-            suspect = generation.suspect(self._task_pids.get(task.task_id))
+            suspect = generation.suspect(getattr(future, "worker_pid", 0) or None)
             await self._rebuild(generation)
             if suspect:
                 raise WorkerLost("the worker process running this task died") from exc
             raise WorkerLost("another worker process died", suspect=False) from exc
-        finally:
-            self._task_pids.pop(task.task_id, None)
 
     def cancel(self, task_id: str) -> None:
         """Set the stop flag the task's budget polls (no-op for unknown or finished tasks)."""
@@ -214,7 +216,9 @@ class LocalBackend:
     # -- internals ------------------------------------------------------------------------
     def _new_generation(self) -> _Generation:
         self._count += 1
-        generation = _Generation(self._ctx, self.workers, self._cancel, self.warm, self._count)
+        generation = _Generation(
+            self._ctx, self.workers, self._cancel, self._pids, self.warm, self._count
+        )
         generation.start_reader(self._dispatch_threadsafe)
         self._generation = generation
         return generation
@@ -239,6 +243,7 @@ class LocalBackend:
         slot = self._free_slots.pop() if self._free_slots else -1
         if slot >= 0:
             self._cancel[slot] = 0
+            self._pids[slot] = 0
             self._slots[task_id] = slot
         return slot
 
@@ -249,6 +254,11 @@ class LocalBackend:
                 del self._slots[task_id]
                 self._listeners.pop(task_id, None)
 
+    def _ended(self, future: Any, task_id: str, slot: int) -> None:
+        """Done callback (pool thread): note the task's worker pid, then free its slot."""
+        future.worker_pid = int(self._pids[slot]) if slot >= 0 else 0
+        self._release_threadsafe(task_id, slot)
+
     def _release_threadsafe(self, task_id: str, slot: int) -> None:
         loop = self._loop
         if loop is not None and not loop.is_closed():
@@ -256,14 +266,11 @@ class LocalBackend:
                 loop.call_soon_threadsafe(self._release, task_id, slot)
 
     def pid_of(self, task_id: str) -> int | None:
-        """The worker process running ``task_id``, once it has reported its start."""
-        return self._task_pids.get(task_id)
+        """The worker process running ``task_id``, once its task has started."""
+        slot = self._slots.get(task_id)
+        return (int(self._pids[slot]) or None) if slot is not None else None
 
-    def _dispatch(self, task_id: str, batch: list[Progress] | int) -> None:
-        if isinstance(batch, int):  # start marker: the pid of the worker running the task
-            if task_id in self._slots:
-                self._task_pids[task_id] = batch
-            return
+    def _dispatch(self, task_id: str, batch: list[Progress]) -> None:
         listener = self._listeners.get(task_id)
         if listener is not None:
             try:
@@ -272,7 +279,7 @@ class LocalBackend:
             except Exception:
                 log.exception("progress listener of task %s failed", task_id)
 
-    def _dispatch_threadsafe(self, task_id: str, batch: list[Progress] | int) -> None:
+    def _dispatch_threadsafe(self, task_id: str, batch: list[Progress]) -> None:
         loop = self._loop
         if loop is not None and not loop.is_closed():
             with contextlib.suppress(RuntimeError):
