@@ -5,8 +5,9 @@ that venv's interpreter (a child process driven from here); the product never im
 sides plan the anchor's 30×30 grid: border walls, a wall at x = 10 for y in [0, 20), a wall at
 x = 20 for y in [10, 30), a block x in [13, 17) × y in [4, 8), start (3, 3), goal (26, 26) –
 anchor cell (x, y) is our cell (row 29 − y, col x), centre (x + 0.5, y + 0.5). 50 ants ×
-100 iterations, the anchor's defaults otherwise (alpha 1, beta 5, rho 0.1, Q 1), 5 seeds each.
-Also: ``aco_hybrid`` on a 100×100 grid with 10 % random obstacles.
+100 iterations, the anchor's defaults otherwise (alpha 1, beta 5, rho 0.1, Q 1), 5 seeds each;
+``aco_hybrid`` also with ``refine`` off (seed 004's printed optimisation only). Also:
+``aco_hybrid`` on a 100×100 grid with 10 % random obstacles.
 
     python benchmarks/aco.py [--seeds 5] [--skip-anchor]
 """
@@ -163,6 +164,9 @@ def main() -> None:
             "aco", problem, {**COLONY, "pheromone": "edge"}, seeds
         ),
         "aco_hybrid": run_ours("aco_hybrid", problem, COLONY, seeds),
+        "aco_hybrid (refine off)": run_ours(
+            "aco_hybrid", problem, {**COLONY, "refine": False}, seeds
+        ),
     }
     anchor = None if args.skip_anchor else run_anchor(seeds)
     if anchor:
@@ -189,16 +193,22 @@ def main() -> None:
               f"{verdict(speed >= 30)})")  # fmt: skip
     gap = median(hybrid, "length") / any_opt - 1
     print(f"  aco_hybrid: median final {median(hybrid, 'length'):.3f} = any-angle optimum "
-          f"{any_opt:.3f} {gap:+.2%} (target <= +3%: {verdict(gap <= 0.03)})")  # fmt: skip
+          f"{any_opt:.3f} {gap:+.3%} (target <= +3%: {verdict(gap <= 0.03)})")  # fmt: skip
+    printed = median(ours["aco_hybrid (refine off)"], "length")
+    print(f"  aco_hybrid with refine off (seed 004's printed optimisation only): median final "
+          f"{printed:.3f} = {printed / any_opt - 1:+.3%}")  # fmt: skip
 
     big = random_grid(100, 0.10, seed=7)
     reach = runner.run("astar", big, seed=0)
     assert reach.status is Status.SOLVED
+    big_any = runner.run("visibility_graph", big, seed=0).length
     rows = run_ours("aco_hybrid", big, COLONY, seeds)
     wall = median(rows, "wall_s")
     print(f"Map: 100x100, 10 % random obstacles (numpy seed 7), corner to corner; grid optimum "
-          f"{reach.length:.3f}")  # fmt: skip
+          f"{reach.length:.3f}; any-angle optimum {big_any:.3f}")  # fmt: skip
     show("aco_hybrid", rows)
+    print(f"  aco_hybrid median final {median(rows, 'length') / big_any - 1:+.3%} over the "
+          "any-angle optimum")  # fmt: skip
     print(f"  aco_hybrid median raw {median(rows, 'raw'):.3f}")
     print(f"  aco_hybrid 50 ants x 100 iterations: median {wall:.2f} s (target < 2 s: "
           f"{verdict(wall < 2.0)})")  # fmt: skip
