@@ -92,7 +92,8 @@ def refine(
     and its endpoints stay. A vertex settles only where no move works – on an obstacle corner
     the path wraps – i.e. at the locally shortest (taut) path of its homotopy class. Sweeps stop
     when nothing changes, after at most ``rounds``, or when ``stop()`` (asked after each sweep,
-    e.g. the budget's deadline) says so. ``visible`` gets ``(x, y)`` tuples.
+    e.g. the budget's deadline) says so. ``visible`` gets ``(x, y)`` tuples. Without ``snap``
+    bends land within about ``BACK_OFF·tol`` of the corners (length within ~1e-6 of taut).
     """
     pts: list[Point] = [(float(x), float(y)) for x, y in smooth(path, visible)]
     for _ in range(rounds):
