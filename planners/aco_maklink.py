@@ -21,6 +21,7 @@ Repairs (ALGORITHMS.md §3; eqs. (9)–(11), (16)–(17) were lost in extraction
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -108,12 +109,17 @@ def _plan(
     maklink = build_maklink(env)
     network = maklink.network(problem.start, problem.goal)
     graph = maklink.drawing(network)
+    stop = budget.exhausted(0)
+    if stop is not None:  # building the graph of a map with thousands of obstacles takes seconds
+        return PlanResult(stop, graph=graph, message="budget ran out while building the graph")
     unlocated = _unlocated(network)
     if unlocated:
         return PlanResult(
             Status.NO_VALID_PATH, graph=graph, message=f"{unlocated} (seed 003 rule 3)"
         )
-    colony = _colony(maklink, network, params, improved=improved)
+    colony = _colony(maklink, network, params, budget, improved=improved)
+    if isinstance(colony, Status):  # the budget ran out while the candidate sets were built
+        return PlanResult(colony, graph=graph, message="budget ran out while testing visibility")
     if not _connected(colony):
         return PlanResult(
             Status.NO_VALID_PATH,
@@ -133,8 +139,13 @@ def _unlocated(network: Network) -> str:
 
 
 def _colony(
-    maklink: Maklink, network: Network, params: MaklinkClassicParams, *, improved: bool
-) -> _Colony:
+    maklink: Maklink,
+    network: Network,
+    params: MaklinkClassicParams,
+    budget: Budget,
+    *,
+    improved: bool,
+) -> _Colony | Status:
     nodes = network.nodes
     n = len(nodes)
     dist = np.hypot(*(nodes[:, None, :] - nodes[None, :, :]).transpose(2, 0, 1))
@@ -143,15 +154,29 @@ def _colony(
     candidate = np.zeros((n, n), dtype=bool)
     gamma = np.ones((n, n))
     if improved and isinstance(params, MaklinkParams):
-        # Strategy: test every node pair at once (vectorised shapely), mirror to both directions.
-        i, j = np.triu_indices(n, k=1)
-        visible = maklink.workspace.segments_free(nodes[i], nodes[j])
-        i, j = i[visible], j[visible]
+        # Strategy: test every node pair (vectorised shapely, in chunks so that memory stays
+        # bounded and the budget is checked between them), mirror to both directions.
+        pi, pj = np.triu_indices(n, k=1)
+        workspace = maklink.workspace
+        obstacles = workspace.obstacle_union
+
+        def free(s: slice) -> np.ndarray:
+            return workspace.segments_free(nodes[pi[s]], nodes[pj[s]])
+
+        visible = _chunked(budget, len(pi), free, bool)
+        if isinstance(visible, Status):
+            return visible
+        i, j = pi[visible], pj[visible]
         candidate[i, j] = candidate[j, i] = True
-        obstacles = maklink.workspace.obstacle_union
+
+        def distance(s: slice) -> np.ndarray:
+            lines = shapely.linestrings(np.stack([nodes[i[s]], nodes[j[s]]], axis=1))
+            return np.asarray(shapely.distance(lines, obstacles))
+
         if not obstacles.is_empty:
-            lines = shapely.linestrings(np.stack([nodes[i], nodes[j]], axis=1))
-            clearance = shapely.distance(lines, obstacles)
+            clearance = _chunked(budget, len(i), distance, float)
+            if isinstance(clearance, Status):
+                return clearance
             # An edge answers only for passing closer than its own end points (T beside a
             # shelf must not make every edge into T look obstructed).
             own = shapely.distance(shapely.points(nodes), obstacles)
@@ -163,6 +188,23 @@ def _colony(
         e = network.edges
         candidate[e[:, 0], e[:, 1]] = candidate[e[:, 1], e[:, 0]] = True
     return _Colony(candidate, dist, goal_dist, gamma, start, goal)
+
+
+_PAIR_CHUNK = 1024  # node pairs per vectorised shapely call (~0.1 s on a 2000-obstacle map)
+
+
+def _chunked(
+    budget: Budget, total: int, compute: Callable[[slice], np.ndarray], dtype: type
+) -> np.ndarray | Status:
+    """``compute`` over ``range(total)`` in chunks, concatenated; the budget's status if it
+    runs out between two chunks (a map of thousands of nodes has millions of pairs)."""
+    parts = []
+    for lo in range(0, total, _PAIR_CHUNK):
+        stop = budget.exhausted(0)
+        if stop is not None:
+            return stop
+        parts.append(np.asarray(compute(slice(lo, lo + _PAIR_CHUNK))))
+    return np.concatenate(parts) if parts else np.zeros(0, dtype=dtype)
 
 
 def _connected(colony: _Colony) -> bool:

@@ -25,8 +25,16 @@ _AREA_EPS = 1e-9
 
 def rasterise(env: PolygonEnv, resolution: float, *, max_cells: int | None = None) -> GridEnv:
     xmin, ymin, xmax, ymax = env.extent
-    w = max(1, math.ceil((xmax - xmin) / resolution - 1e-9))
-    h = max(1, math.ceil((ymax - ymin) / resolution - 1e-9))
+    wf, hf = (xmax - xmin) / resolution, (ymax - ymin) / resolution
+    if not (math.isfinite(wf) and math.isfinite(hf)):  # e.g. resolution 5e-324
+        raise InvalidInput(
+            f"Rasterising at resolution {resolution} gives an unbounded number of cells; the "
+            f"limit is {max_cells}.",
+            code="LIMIT_EXCEEDED",
+            field="raster_resolution",
+        )
+    w = max(1, math.ceil(wf - 1e-9))
+    h = max(1, math.ceil(hf - 1e-9))
     if max_cells is not None and w * h > max_cells:
         raise InvalidInput(
             f"Rasterising at resolution {resolution} gives {h}x{w} = {h * w} cells; the limit is "

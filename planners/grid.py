@@ -96,7 +96,7 @@ class GridEnv:
         bad = (arr != 0) & (arr != 1)
         if bad.any():
             r, c = (int(v) for v in np.argwhere(bad)[0])
-            value = arr[r, c].item()  # a Python scalar, so the message reads 2, not np.int64(2)
+            value = np.asarray(arr[r, c]).item()  # Python scalar: reads 2, not np.int64(2)
             raise InvalidInput(
                 f"Cell ({r}, {c}) has value {value!r}; expected 0 (free) or 1 (blocked).",
                 field=f"map.cells.{r}",

@@ -143,7 +143,7 @@ def _polygon(points: Sequence[Sequence[float]], field: str, name: str) -> Polygo
         raise InvalidInput(f"{name} must be a list of [x, y] vertices.", field=field)
     if not np.isfinite(pts).all():
         raise InvalidInput(f"{name} has a non-finite coordinate.", field=field)
-    if len(pts) >= 2 and np.allclose(pts[0], pts[-1]):
+    if len(pts) >= 2 and np.array_equal(pts[0], pts[-1]):  # exact: allclose merges 1e9-scale
         pts = pts[:-1]
     if len(pts) < 3:
         raise InvalidInput(

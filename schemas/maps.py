@@ -11,7 +11,7 @@ from typing import Annotated, Literal, Self
 
 from pydantic import Field, model_validator
 
-from schemas.common import Coordinate, Point, RequestModel
+from schemas.common import Coordinate, Point, RequestModel, StrictInt
 
 MAX_ROWS = 65_536
 MAX_ROW_LENGTH = 65_536
@@ -19,7 +19,7 @@ MAX_POLYGONS = 100_000
 MAX_VERTICES = 100_000
 
 Row = Annotated[str, Field(max_length=MAX_ROW_LENGTH)]
-CellRow = Annotated[list[int], Field(max_length=MAX_ROW_LENGTH)]
+CellRow = Annotated[list[StrictInt], Field(max_length=MAX_ROW_LENGTH)]
 Polygon = Annotated[
     list[Point],
     Field(max_length=MAX_VERTICES, description="Vertices [[x, y], ...], open or closed ring."),
@@ -30,7 +30,9 @@ class GridMap(RequestModel):
     """An occupancy grid, top row first (as drawn, as in Moving AI ``.map`` files)."""
 
     kind: Literal["grid"] = "grid"
-    resolution: float = Field(default=1.0, gt=0, le=1e6, description="Cell edge length in metres.")
+    resolution: float = Field(
+        default=1.0, strict=True, gt=0, le=1e6, description="Cell edge length in metres."
+    )
     origin: Point = Field((0.0, 0.0), description="World position of the grid's bottom-left.")
     rows: list[Row] | None = Field(
         default=None,

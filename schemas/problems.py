@@ -26,7 +26,8 @@ class ProblemDetails(BaseModel):
     code: str = Field(
         description="Stable error code: VALIDATION_ERROR, LIMIT_EXCEEDED, INVALID_PLANNER, "
         "START_OUTSIDE_MAP, GOAL_OUTSIDE_MAP, START_OCCUPIED, GOAL_OCCUPIED, NO_VALID_PATH, "
-        "TIMEOUT, LOCAL_MINIMUM, QUEUE_FULL, NOT_FOUND, CONTENT_TOO_LARGE, WORKER_LOST, INTERNAL."
+        "TIMEOUT, LOCAL_MINIMUM, QUEUE_FULL, NOT_FOUND, CONTENT_TOO_LARGE, UNSUPPORTED_MEDIA_TYPE, "
+        "WORKER_LOST, INTERNAL."
     )
     instance: str | None = Field(default=None, description="The request path.")
     errors: list[FieldError] | None = None

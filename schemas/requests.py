@@ -12,11 +12,11 @@ import typing
 from functools import cache
 from typing import TYPE_CHECKING, Annotated, Any, Literal
 
-from pydantic import ConfigDict, Field, TypeAdapter, create_model
+from pydantic import BeforeValidator, ConfigDict, Field, TypeAdapter, create_model
 
 from planners.params import specs
 from planners.registry import REGISTRY
-from schemas.common import Point, RequestModel
+from schemas.common import Point, RequestModel, exact_int
 from schemas.maps import Map
 
 SEED_MAX = 2**63 - 1
@@ -50,6 +50,8 @@ def params_model(cls: type) -> type[ParamsModel]:
             for key, value in (("ge", spec.ge), ("le", spec.le), ("gt", spec.gt), ("lt", spec.lt))
             if value is not None
         }
+        if kind in (int, float, bool):  # strict: no "5" for 5, true for 1, 1.0 for an int
+            bounds["strict"] = True
         fields[name] = (kind, Field(default=f.default, description=spec.doc, **bounds))
     lines = (cls.__doc__ or "").strip().splitlines()
     doc = lines[0] if lines and not lines[0].startswith(f"{cls.__name__}(") else None
@@ -72,31 +74,46 @@ class RequestBase(RequestModel):
     goal: Point
     algorithm: str
     params: ParamsModel
-    robot_radius: float = Field(default=0.0, ge=0, le=1e6, description="Robot radius in metres.")
+    robot_radius: float = Field(
+        default=0.0, strict=True, ge=0, le=1e6, description="Robot radius in metres."
+    )
     seed: int | None = Field(
-        default=None, ge=0, le=SEED_MAX, description="Random seed; echoed. Omitted: a fresh one."
+        default=None,
+        strict=True,
+        ge=0,
+        le=SEED_MAX,
+        description="Random seed; echoed. Omitted: a fresh one.",
     )
     time_limit_s: float | None = Field(
         default=None,
+        strict=True,
         gt=0,
         le=86_400,
         description="Cooperative deadline (s); omitted: the service's cap for this endpoint.",
     )
     compare_optimal: bool = Field(
-        default=False, description="Also report the optimal length for this map and the gap to it."
+        default=False,
+        strict=True,
+        description="Also report the optimal length for this map and the gap to it.",
     )
-    connectivity: Literal[4, 8] = Field(default=8, description="Grid moves: 4- or 8-connected.")
+    connectivity: Annotated[Literal[4, 8], BeforeValidator(exact_int)] = Field(
+        default=8, description="Grid moves: 4- or 8-connected."
+    )
     allow_corner_cutting: bool = Field(
-        default=False, description="Allow diagonal steps past a blocked orthogonal neighbour."
+        default=False,
+        strict=True,
+        description="Allow diagonal steps past a blocked orthogonal neighbour.",
     )
     raster_resolution: float | None = Field(
         default=None,
+        strict=True,
         gt=0,
         le=1e6,
         description="Cell size (m) when a polygon map meets a grid planner.",
     )
     include_field: bool = Field(
         default=False,
+        strict=True,
         description="Return the planner's potential field / environment matrix (fdt*).",
     )
 

@@ -174,7 +174,8 @@ def from_validation_errors(raw: Sequence[Any]) -> ProblemError:
             tag = ctx.get("tag")
             if kind == "union_tag_invalid":
                 code = "INVALID_PLANNER"
-                message = f"Unknown algorithm {tag!r}; available: {sorted(REGISTRY)}."
+                name = tag if len(str(tag)) <= 80 else f"{str(tag)[:77]}..."
+                message = f"Unknown algorithm {name!r}; available: {sorted(REGISTRY)}."
             else:
                 message = f"Field required; one of {sorted(REGISTRY)}."
             errors.append(field_error("algorithm", message, kind))
@@ -184,7 +185,8 @@ def from_validation_errors(raw: Sequence[Any]) -> ProblemError:
         elif kind == "union_tag_invalid" or kind == "union_tag_not_found":
             discriminator = str(ctx.get("discriminator", "")).strip("'")
             path = [*path, discriminator] if discriminator else path
-        elif kind == "too_long" and code == "VALIDATION_ERROR":
+        elif kind == "too_long" and code == "VALIDATION_ERROR" and ctx.get("field_type") != "Tuple":
+            # a list over its size bound is a limit; a point with 3 coordinates is just wrong
             code = "LIMIT_EXCEEDED"
         if not path and kind == "missing":
             message = "A JSON request body is required."

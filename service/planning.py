@@ -39,8 +39,9 @@ def _not_json(detail: str) -> ProblemError:
 async def read_plan_request(request: Request) -> RequestBase:
     """The request body as a validated plan request, in one pass (pydantic's JSON parser).
 
-    Strict JSON: NaN/Infinity, trailing garbage and non-JSON content types are rejected; large
-    bodies are validated in a thread so the event loop keeps serving other requests.
+    Strict JSON: NaN/Infinity, trailing garbage and non-JSON content types are rejected, and so
+    is a compressed body (415); large bodies are validated in a thread so the event loop keeps
+    serving other requests. ``POST /v1/plan`` and ``POST /v1/jobs`` both parse with it.
     """
     content_type = request.headers.get("content-type", "application/json")
     media = content_type.split(";", 1)[0].strip().lower()
@@ -48,6 +49,15 @@ async def read_plan_request(request: Request) -> RequestBase:
         raise _not_json(
             "The request body must be JSON sent with Content-Type: application/json "
             f"(got {media!r})."
+        )
+    encoding = request.headers.get("content-encoding", "identity").strip().lower()
+    if encoding not in ("", "identity"):
+        raise ProblemError(
+            415,
+            "UNSUPPORTED_MEDIA_TYPE",
+            "Unsupported media type",
+            f"Content-Encoding {encoding!r} is not supported; send the JSON body uncompressed.",
+            headers={"Accept-Encoding": "identity"},
         )
     body = await request.body()
     if not body.strip():

@@ -14,14 +14,17 @@ from starlette.responses import Response
 
 from schemas.jobs import Job, JobPage, JobStateName
 from schemas.problems import ProblemDetails
-from schemas.requests import PlanRequest
-from service.errors import PROBLEM_JSON, ProblemError
+from service.errors import PROBLEM_JSON, ProblemError, field_error
 from service.jobs import JobManager
+from service.planning import read_plan_request
+from service.routes.plan import REQUEST_BODY
 from service.store import JobRecord, JobState
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 
-JobId = Annotated[str, Path(max_length=64, description="Job id from POST /v1/jobs.")]
+MAX_JOB_ID = 64  # longer ids are never issued: 404 without asking the store
+CURSOR_MAX = 2**63 - 1  # cursors are SQLite integer sequence numbers
+JobId = Annotated[str, Path(description="Job id from POST /v1/jobs.")]
 IdempotencyKey = Annotated[
     str | None,
     Header(
@@ -43,13 +46,14 @@ Manager = Annotated[JobManager, Depends(jobs_manager)]
 
 
 def not_found(job_id: str) -> ProblemError:
+    shown = job_id if len(job_id) <= MAX_JOB_ID else f"{job_id[:MAX_JOB_ID]}..."
     return ProblemError(
-        404, "NOT_FOUND", "Job not found", f"No job {job_id!r}: unknown, deleted or expired."
+        404, "NOT_FOUND", "Job not found", f"No job {shown!r}: unknown, deleted or expired."
     )
 
 
 async def existing_job(job_id: JobId, manager: Manager) -> JobRecord:
-    record = await manager.get(job_id)
+    record = None if len(job_id) > MAX_JOB_ID else await manager.get(job_id)
     if record is None:
         raise not_found(job_id)
     return record
@@ -100,6 +104,7 @@ def job_response(record: JobRecord, status: int = 200, **headers: str) -> Respon
     status_code=202,
     response_model=Job,
     summary="Submit a planning job",
+    openapi_extra=REQUEST_BODY,
     responses={
         202: {"description": "Accepted; the job is stored and queued.", "model": Job},
         422: _PROBLEM,
@@ -107,9 +112,10 @@ def job_response(record: JobRecord, status: int = 200, **headers: str) -> Respon
     },
 )
 async def submit_job(
-    body: PlanRequest, manager: Manager, idempotency_key: IdempotencyKey = None
+    request: Request, manager: Manager, idempotency_key: IdempotencyKey = None
 ) -> Response:
     """Store a plan request as a job and queue it; 202 with the job and its Location."""
+    body = await read_plan_request(request)  # the same strict parser as POST /v1/plan
     record, created = await manager.submit(
         body.model_dump(mode="json"), parsed=body, idempotency_key=idempotency_key
     )
@@ -134,6 +140,15 @@ async def list_jobs(
     state: Annotated[JobStateName | None, Query(description="Only jobs in this state.")] = None,
 ) -> Response:
     """One page of jobs (without results), newest first; follow ``next_cursor`` for more."""
+    if cursor is not None and int(cursor) > CURSOR_MAX:
+        message = f"Cursor {cursor} is out of range; use a next_cursor from a page."
+        raise ProblemError(
+            422,
+            "VALIDATION_ERROR",
+            "Invalid request",
+            message,
+            errors=[field_error("query.cursor", message, "value_error")],
+        )
     page = await manager.page(
         limit=limit, cursor=cursor, state=None if state is None else JobState(state)
     )
@@ -160,7 +175,7 @@ async def get_job(record: Annotated[JobRecord, Depends(existing_job)]) -> Respon
 )
 async def cancel_job(job_id: JobId, manager: Manager) -> Response:
     """Best-effort cancel: a queued job ends now, a running one at its planner's next check."""
-    record = await manager.cancel(job_id)
+    record = None if len(job_id) > MAX_JOB_ID else await manager.cancel(job_id)
     if record is None:
         raise not_found(job_id)
     return job_response(record)
@@ -174,7 +189,7 @@ async def cancel_job(job_id: JobId, manager: Manager) -> Response:
 )
 async def delete_job(job_id: JobId, manager: Manager) -> Response:
     """Cancel the job if it is still live, then forget it (404 from then on)."""
-    if not await manager.delete(job_id):
+    if len(job_id) > MAX_JOB_ID or not await manager.delete(job_id):
         raise not_found(job_id)
     return Response(status_code=204)
 

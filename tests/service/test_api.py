@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gzip
 import json
 import math
 import threading
@@ -266,6 +267,213 @@ BAD_REQUESTS: list[tuple[str, Any, int, str, str | None]] = [
     ("zero time limit", grid_request(time_limit_s=0), 422, "VALIDATION_ERROR", "time_limit_s"),
     ("robot too big", _polygons([], robot_radius=6), 422, "VALIDATION_ERROR", "robot_radius"),
     ("no time to plan", grid_request(time_limit_s=1e-9), 422, "TIMEOUT", None),
+    # -- hostile clients (each was a 500, a coercion or a wrong code) --------------------
+    ("deeply nested JSON", "[" * 100_000 + "]" * 100_000, 422, "VALIDATION_ERROR", None),
+    (
+        "nested JSON inside the map",
+        json.dumps(grid_request()).replace(
+            '"rows"', '"x": ' + "[" * 50_000 + "]" * 50_000 + ', "rows"'
+        ),
+        422,
+        "VALIDATION_ERROR",
+        None,
+    ),
+    (
+        "integer literal of 400 digits",
+        json.dumps(grid_request()).replace("[0.5, 0.5]", "[1" + "0" * 400 + ", 0.5]"),
+        422,
+        "VALIDATION_ERROR",
+        "start.0",
+    ),
+    ("coordinate 1e308", grid_request(start=[1e308, 0.5]), 422, "VALIDATION_ERROR", "start.0"),
+    (
+        "coordinate as a string",
+        grid_request(start=["0.5", 0.5]),
+        422,
+        "VALIDATION_ERROR",
+        "start.0",
+    ),
+    (
+        "point with 3 coordinates",
+        grid_request(start=[0.5, 0.5, 0]),
+        422,
+        "VALIDATION_ERROR",
+        "start",
+    ),
+    (
+        "vertex with 3 coordinates",
+        _polygons([[[3, 3, 0], [4, 3], [4, 4]]]),
+        422,
+        "VALIDATION_ERROR",
+        "map.obstacles.0.0",
+    ),
+    (
+        "vertex as strings",
+        _polygons([[["3", 3], [4, 3], [4, 4]]]),
+        422,
+        "VALIDATION_ERROR",
+        "map.obstacles.0.0.0",
+    ),
+    ("huge cell value", _grid(cells=[[0, 10**30], [0, 0]]), 422, "VALIDATION_ERROR", "map.cells.0"),
+    ("boolean cell", _grid(cells=[[0, True], [0, 0]]), 422, "VALIDATION_ERROR", "map.cells.0.1"),
+    ("fractional cell", _grid(cells=[[0, 0.5], [0, 0]]), 422, "VALIDATION_ERROR", "map.cells.0.1"),
+    ("float cell 1.0", _grid(cells=[[0, 1.0], [0, 0]]), 422, "VALIDATION_ERROR", "map.cells.0.1"),
+    ("string cell", _grid(cells=[[0, "1"], [0, 0]]), 422, "VALIDATION_ERROR", "map.cells.0.1"),
+    (
+        "resolution as a string",
+        _grid(rows=[".."], resolution="1"),
+        422,
+        "VALIDATION_ERROR",
+        "map.resolution",
+    ),
+    (
+        "negative resolution",
+        _grid(rows=[".."], resolution=-1),
+        422,
+        "VALIDATION_ERROR",
+        "map.resolution",
+    ),
+    ("float seed", grid_request(seed=1.0), 422, "VALIDATION_ERROR", "seed"),
+    ("boolean seed", grid_request(seed=True), 422, "VALIDATION_ERROR", "seed"),
+    ("string seed", grid_request(seed="5"), 422, "VALIDATION_ERROR", "seed"),
+    ("seed 2**70", grid_request(seed=2**70), 422, "VALIDATION_ERROR", "seed"),
+    (
+        "boolean time limit",
+        grid_request(time_limit_s=True),
+        422,
+        "VALIDATION_ERROR",
+        "time_limit_s",
+    ),
+    ("negative time limit", grid_request(time_limit_s=-1), 422, "VALIDATION_ERROR", "time_limit_s"),
+    ("float connectivity", grid_request(connectivity=8.0), 422, "VALIDATION_ERROR", "connectivity"),
+    (
+        "boolean connectivity",
+        grid_request(connectivity=True),
+        422,
+        "VALIDATION_ERROR",
+        "connectivity",
+    ),
+    (
+        "string switch",
+        grid_request(compare_optimal="yes"),
+        422,
+        "VALIDATION_ERROR",
+        "compare_optimal",
+    ),
+    ("integer switch", grid_request(compare_optimal=1), 422, "VALIDATION_ERROR", "compare_optimal"),
+    (
+        "float integer parameter",
+        grid_request("aco", params={"ants": 5.0}),
+        422,
+        "VALIDATION_ERROR",
+        "params.ants",
+    ),
+    (
+        "integer boolean parameter",
+        grid_request("aco", params={"smooth": 1}),
+        422,
+        "VALIDATION_ERROR",
+        "params.smooth",
+    ),
+    (
+        "string float parameter",
+        grid_request("aco", params={"alpha": "1"}),
+        422,
+        "VALIDATION_ERROR",
+        "params.alpha",
+    ),
+    ("algorithm null", grid_request(None), 422, "INVALID_PLANNER", "algorithm"),
+    ("algorithm list", grid_request(["astar"]), 422, "INVALID_PLANNER", "algorithm"),
+    ("params null", grid_request(params=None), 422, "VALIDATION_ERROR", "params"),
+    ("map null", grid_request(map=None), 422, "VALIDATION_ERROR", "map"),
+    ("neither rows nor cells", _grid(), 422, "VALIDATION_ERROR", "map"),
+    ("rows of length 0", _grid(rows=["", ""]), 422, "VALIDATION_ERROR", "map.rows"),
+    ("NUL in a row", _grid(rows=["..\x00.", "...."]), 422, "VALIDATION_ERROR", "map.rows.0"),
+    (
+        "emoji in a row",
+        _grid(rows=["..\U0001f600.", "...."]),
+        422,
+        "VALIDATION_ERROR",
+        "map.rows.0",
+    ),
+    (
+        "polygon of 2 points",
+        _polygons([[[1, 1], [2, 2]]]),
+        422,
+        "VALIDATION_ERROR",
+        "map.obstacles.0",
+    ),
+    (
+        "polygon of one repeated point",
+        _polygons([[[3, 3], [3, 3], [3, 3], [3, 3]]]),
+        422,
+        "VALIDATION_ERROR",
+        "map.obstacles.0",
+    ),
+    (
+        "collinear polygon",
+        _polygons([[[1, 1], [2, 2], [3, 3]]]),
+        422,
+        "VALIDATION_ERROR",
+        "map.obstacles.0",
+    ),
+    (
+        "reversed bounds",
+        {**_polygons([]), "map": {"kind": "polygons", "bounds": [10, 10, 0, 0]}},
+        422,
+        "VALIDATION_ERROR",
+        "map.bounds",
+    ),
+    (
+        "obstacle covering the map",
+        _polygons([[[-1, -1], [11, -1], [11, 11], [-1, 11]]]),
+        422,
+        "START_OCCUPIED",
+        "start",
+    ),
+    ("robot bigger than the grid", grid_request(robot_radius=1e6), 422, "START_OCCUPIED", "start"),
+    (
+        "robot bigger than the grid, any-angle",
+        grid_request("theta_star", robot_radius=100),
+        422,
+        "START_OCCUPIED",
+        "start",
+    ),
+    (
+        "robot bigger than the polygon map",
+        _polygons([], robot_radius=1e6),
+        422,
+        "VALIDATION_ERROR",
+        "robot_radius",
+    ),
+    (
+        "raster resolution 1e-300",
+        polygon_request("astar", raster_resolution=1e-300),
+        422,
+        "LIMIT_EXCEEDED",
+        "raster_resolution",
+    ),
+    (
+        "raster resolution 5e-324 (cells overflow to infinity)",
+        polygon_request("astar", raster_resolution=5e-324),
+        422,
+        "LIMIT_EXCEEDED",
+        "raster_resolution",
+    ),
+    (
+        "ants x iterations over the limit",
+        grid_request("aco", params={"ants": 1000, "iterations": 10_000}),
+        422,
+        "LIMIT_EXCEEDED",
+        "params.ants",
+    ),
+    (
+        "unknown algorithm of 100 000 characters",
+        grid_request("a" * 100_000),
+        422,
+        "INVALID_PLANNER",
+        "algorithm",
+    ),
 ]
 
 
@@ -283,6 +491,58 @@ def test_bad_request(api: Client, body: Any, status: int, code: str, field: str 
         entry = doc["errors"][fields.index(field)]
         assert entry["pointer"] == "#/" + field.replace(".", "/")
         assert entry["message"]
+
+
+# Rejected before a job exists, with the same problem, by POST /v1/jobs (the same parser); the
+# other cases are checked by the planner in its worker and end as failed jobs there.
+IN_THE_WORKER = {
+    "robot too big",
+    "robot bigger than the polygon map",
+    "time limit over the cap",  # a job's cap is larger
+    "raster over the cell limit",
+    "raster resolution 1e-300",
+    "raster resolution 5e-324 (cells overflow to infinity)",
+}
+BEFORE_A_JOB = [
+    case
+    for case in BAD_REQUESTS
+    if case[3] in ("VALIDATION_ERROR", "LIMIT_EXCEEDED", "INVALID_PLANNER")
+    and case[0] not in IN_THE_WORKER
+]
+
+
+@pytest.mark.parametrize(
+    ("body", "status", "code", "field"),
+    [case[1:] for case in BEFORE_A_JOB],
+    ids=[case[0] for case in BEFORE_A_JOB],
+)
+def test_bad_job_request(api: Client, body: Any, status: int, code: str, field: str | None) -> None:
+    if isinstance(body, str):
+        headers = {"content-type": "application/json"}
+        r = api.post("/v1/jobs", content=body, headers=headers)
+    else:
+        r = api.post("/v1/jobs", json=body)
+    doc = assert_problem(r, status, code)
+    if field is not None:
+        assert field in [e["field"] for e in doc["errors"]], doc
+
+
+@pytest.mark.parametrize("path", ["/v1/plan", "/v1/jobs"])
+@pytest.mark.parametrize("encoding", ["gzip", "br", "deflate"])
+def test_compressed_bodies_are_unsupported(api: Client, path: str, encoding: str) -> None:
+    body = json.dumps(grid_request()).encode()
+    content = gzip.compress(body) if encoding == "gzip" else body
+    headers = {"content-type": "application/json", "content-encoding": encoding}
+    doc = assert_problem(
+        api.post(path, content=content, headers=headers), 415, "UNSUPPORTED_MEDIA_TYPE"
+    )
+    assert encoding in doc["detail"]
+
+
+def test_a_huge_unknown_algorithm_is_not_echoed_whole(api: Client) -> None:
+    r = post(api, grid_request("a" * 100_000))
+    assert len(r.content) < 2_000
+    assert_problem(r, 422, "INVALID_PLANNER")
 
 
 def test_self_intersecting_polygon_names_its_index(api: Client) -> None:
