@@ -20,7 +20,7 @@ import pytest
 from planners.registry import REGISTRY
 from service.jobs import JobManager
 from tests.service.conftest import LiveServer, make_settings
-from tests.service.maps import GRID_GOAL, GRID_START, grid_request
+from tests.service.maps import GRID_GOAL, GRID_START, grid_request, polygon_request
 
 PROBLEM = "application/problem+json"
 TERMINAL = {"succeeded", "failed", "cancelled"}
@@ -334,6 +334,8 @@ def test_list_is_newest_first_and_paged(api: httpx.Client) -> None:
     assert [j["id"] for j in page2["items"]][:2] == made[::-1][3:]
     assert "result" not in page1["items"][0]
     assert_problem(api.get("/v1/jobs", params={"cursor": "x"}), 422, "VALIDATION_ERROR")
+    over = api.get("/v1/jobs", params={"cursor": "9" * 19})  # over SQLite's int64 (was a 500)
+    assert assert_problem(over, 422, "VALIDATION_ERROR")["errors"][0]["field"] == "query.cursor"
     succeeded = api.get("/v1/jobs", params={"state": "succeeded", "limit": 10}).json()["items"]
     assert succeeded and {j["state"] for j in succeeded} == {"succeeded"}
 
@@ -388,6 +390,34 @@ def test_unknown_job_is_404_problem_json(api: httpx.Client) -> None:
     ):
         doc = assert_problem(api.request(method, path), 404, "NOT_FOUND")
         assert "no-such-job" in doc["detail"]
+
+
+@pytest.mark.parametrize("length", [65, 10_000])
+def test_an_overlong_job_id_is_404_not_a_validation_error(api: httpx.Client, length: int) -> None:
+    job_id = "x" * length
+    for method, path in (
+        ("GET", f"/v1/jobs/{job_id}"),
+        ("POST", f"/v1/jobs/{job_id}/cancel"),
+        ("DELETE", f"/v1/jobs/{job_id}"),
+        ("GET", f"/v1/jobs/{job_id}/events"),
+    ):
+        doc = assert_problem(api.request(method, path), 404, "NOT_FOUND")
+        assert len(doc["detail"]) < 200  # the id is not echoed whole
+
+
+@pytest.mark.parametrize(
+    ("fields", "code"),
+    [
+        ({"raster_resolution": 5e-324}, "LIMIT_EXCEEDED"),  # cells overflow to infinity: was a 500
+        ({"raster_resolution": 1e-300}, "LIMIT_EXCEEDED"),
+        ({"robot_radius": 1e6}, "VALIDATION_ERROR"),
+    ],
+)
+def test_hostile_inputs_checked_in_the_worker_fail_the_job(
+    api: httpx.Client, fields: dict[str, Any], code: str
+) -> None:
+    done = wait_for(api, submit(api, polygon_request("astar", **fields))["id"])
+    assert done["state"] == "failed" and done["error"]["code"] == code, done
 
 
 def test_finished_jobs_expire_after_the_ttl(server: LiveServer, api: httpx.Client) -> None:
