@@ -274,6 +274,21 @@ def obstacle_distances(env: GridEnv) -> np.ndarray:
     return np.sqrt(out) * env.resolution
 
 
+def repulsion(env: GridEnv, k_r: float) -> np.ndarray:
+    """``Σ_n K_R / R_On`` over the obstacles, accumulated one obstacle at a time: the same sum
+    as over ``obstacle_distances`` (in the same order), in two grids of memory instead of n
+    (a random 2000x2000 map has ~10^5 obstacles: terabytes)."""
+    labels, n = ndimage.label(env.blocked, structure=np.ones((3, 3), bool))
+    labels = np.ascontiguousarray(labels, dtype=np.int64)
+    total = np.zeros(env.shape)
+    squared = np.empty(env.shape)
+    for k in range(n):
+        _component_distance(labels, k + 1, squared)
+        with np.errstate(divide="ignore"):
+            total += k_r / (np.sqrt(squared) * env.resolution)
+    return total
+
+
 def environment_matrix(
     env: GridEnv,
     goal: tuple[float, float],
@@ -286,9 +301,7 @@ def environment_matrix(
     capped at ``cap``; blocked cells are ``cap``. Rows top first, like ``env.blocked``."""
     field = attraction(env, goal, k_a)
     if k_r is not None and k_r > 0 and env.blocked.any():
-        dist = obstacle_distances(env)
-        with np.errstate(divide="ignore"):
-            field = field + (k_r / dist).sum(axis=0)
+        field = field + repulsion(env, k_r)
     capped: np.ndarray = np.minimum(field, cap)
     capped[env.blocked] = cap
     return capped

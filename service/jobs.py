@@ -60,6 +60,10 @@ class Backend(Protocol):
     def cancel(self, task_id: str) -> None: ...
 
 
+class _HardCapExceeded(Exception):
+    """The planner did not answer within its time limit plus the grace period."""
+
+
 class Codec(Protocol):
     """Wire ↔ planner conversions the manager needs (``WireCodec`` below)."""
 
@@ -112,8 +116,10 @@ class JobManager:
         workers: int,
         max_queue: int,
         job_ttl_s: float,
+        hard_cap_grace_s: float | None = None,
     ) -> None:
         self.store = store
+        self.hard_cap_grace_s = hard_cap_grace_s  # None: no hard cap (cooperative limit only)
         self.backend = backend
         self.codec = codec
         self.workers = workers
@@ -318,11 +324,12 @@ class JobManager:
             if record.cancel_requested:  # cancelled while we were writing
                 await self._finish(live, JobState.CANCELLED, error=self._cancelled(record.id))
                 return
-            result = await self.backend.run(
-                live.task, on_progress=lambda p: self._on_progress(live, p)
-            )
+            result = await self._run_capped(live)
         except asyncio.CancelledError:
             raise  # shutting down: the store still says running/queued, recovery re-runs it
+        except _HardCapExceeded as exc:
+            problem = self.codec.problem(record.id, "TIMEOUT", str(exc))
+            await self._finish(live, JobState.FAILED, error=problem)
         except InvalidInput as exc:
             problem = self.codec.problem(record.id, exc.code, str(exc))
             await self._finish(live, JobState.FAILED, error=problem)
@@ -346,6 +353,25 @@ class JobManager:
                 if requeued:
                     self._pending.appendleft(record.id)
                 self._release()
+
+    async def _run_capped(self, live: _Live) -> PlanResult:
+        """``backend.run`` under the hard cap (time limit + grace): a planner that ignores its
+        budget is reaped by the backend (its process killed) and the job fails with TIMEOUT."""
+        run = self.backend.run(live.task, on_progress=lambda p: self._on_progress(live, p))
+        limit = getattr(live.task, "time_limit_s", None)
+        grace = self.hard_cap_grace_s
+        if grace is None or not isinstance(limit, int | float):
+            return await run
+        cap = float(limit) + grace
+        try:
+            return await asyncio.wait_for(run, cap)
+        except TimeoutError:
+            reap = getattr(self.backend, "reap_later", None)
+            if reap is not None:
+                reap(live.record.id, grace)
+            raise _HardCapExceeded(
+                f"No answer from the planner within the hard cap of {cap:g} s."
+            ) from None
 
     async def _worker_died(self, live: _Live, *, suspect: bool) -> bool:
         """Count the death if the job's own process died (or may have), then retry or fail."""
@@ -535,6 +561,8 @@ class WireCodec:
         instance = f"/v1/jobs/{job_id}"
         if code == "CANCELLED":
             return from_status(Status.CANCELLED, detail or "The job was cancelled.").body(instance)
+        if code == "TIMEOUT":
+            return from_status(Status.TIMEOUT, detail).body(instance)
         if code in INVALID_INPUT_TITLES:
             return from_invalid_input(InvalidInput(detail, code=code)).body(instance)
         status, title = JOB_PROBLEMS.get(code, (500, "Internal server error"))
@@ -564,6 +592,7 @@ async def start_jobs(app: FastAPI, stack: contextlib.AsyncExitStack) -> JobManag
         workers=settings.workers,
         max_queue=settings.max_queue,
         job_ttl_s=settings.job_ttl_s,
+        hard_cap_grace_s=settings.hard_cap_grace_s,
     )
     await manager.start()
     stack.push_async_callback(manager.close)

@@ -91,6 +91,9 @@ async def plan_now(app_state: Any, request: RequestBase) -> dict[str, Any]:
         result = await asyncio.wait_for(run_in_slot(), hard_cap)
     except TimeoutError:
         backend.cancel(task.task_id)
+        reap = getattr(backend, "reap_later", None)  # killed if it ignores its stop flag
+        if reap is not None:
+            reap(task.task_id, settings.hard_cap_grace_s)
         raise ProblemError(
             422,
             "TIMEOUT",

@@ -15,6 +15,9 @@
   task's slot of a shared int array when the task starts; ``WorkerLost.suspect`` is False for
   a task whose process was only terminated by the pool (SIGTERM) after another one died, so
   callers can spare the innocent.
+- A planner that ignores its stop flag past its hard cap (a conversion or graph build that
+  never polls the budget) is reaped: ``reap_later`` sets the flag, waits a grace period, then
+  kills the task's process; the pool is rebuilt and the other in-flight tasks fail as innocent.
 """
 
 from __future__ import annotations
@@ -24,9 +27,11 @@ import concurrent.futures
 import contextlib
 import logging
 import multiprocessing
+import os
 import queue
 import signal
 import threading
+import time
 from collections.abc import Callable
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import replace
@@ -137,6 +142,7 @@ class LocalBackend:
         self._loop: asyncio.AbstractEventLoop | None = None
         self._rebuild_lock = asyncio.Lock()
         self._closed = False
+        self._reapers: set[asyncio.Task[bool]] = set()
 
     # -- lifecycle ------------------------------------------------------------------------
     async def start(self) -> None:
@@ -150,6 +156,8 @@ class LocalBackend:
     async def close(self) -> None:
         """Stop running planners at their next budget check, then shut the pool down."""
         self._closed = True
+        for reaper in list(self._reapers):
+            reaper.cancel()
         generation, self._generation = self._generation, None
         for slot in self._slots.values():
             self._cancel[slot] = 1
@@ -212,6 +220,38 @@ class LocalBackend:
         slot = self._slots.get(task_id)
         if slot is not None:
             self._cancel[slot] = 1
+
+    def reap_later(self, task_id: str, grace_s: float) -> None:
+        """In the background: ``reap`` the task (the caller has given up on it already)."""
+        if self._loop is None or self._closed:
+            return
+        reaper = self._loop.create_task(self.reap(task_id, grace_s), name=f"reap-{task_id}")
+        self._reapers.add(reaper)
+        reaper.add_done_callback(self._reapers.discard)
+
+    async def reap(self, task_id: str, grace_s: float) -> bool:
+        """Stop a task past its hard cap: set its stop flag, give the planner ``grace_s`` to
+        notice, then kill its worker process and rebuild the pool. True if it was killed."""
+        self.cancel(task_id)
+        deadline = time.monotonic() + grace_s
+        while task_id in self._slots and time.monotonic() < deadline:
+            await asyncio.sleep(0.05)
+        pid = self.pid_of(task_id)
+        generation = self._generation
+        if pid is None or generation is None or pid not in self.pids:
+            return False  # ended (or never started: its stop flag ends it when it does)
+        log.warning(
+            "task %s ignored its stop flag for %g s; killing worker %d", task_id, grace_s, pid
+        )
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+        for _ in range(100):  # the pool marks itself broken once it notices (~ms)
+            if generation.broken():
+                break
+            await asyncio.sleep(0.05)
+        if generation.broken() and not self._closed:
+            await self._rebuild(generation)
+        return True
 
     # -- internals ------------------------------------------------------------------------
     def _new_generation(self) -> _Generation:

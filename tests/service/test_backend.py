@@ -192,3 +192,36 @@ def test_close_stops_running_planners(loop: Loop) -> None:
     result = loop.run(run_then_close(), timeout=60)
     assert result.status is Status.CANCELLED
     assert not own.healthy()
+
+
+def test_a_planner_that_ignores_its_stop_flag_is_reaped(
+    loop: Loop, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Past its hard cap a task's process is killed (a conversion or graph build that never
+    polls the budget would otherwise hold a worker for minutes); the pool is rebuilt."""
+    own = LocalBackend(1, warm=False)
+    loop.run(own.start(), timeout=120)
+    monkeypatch.setattr(own, "cancel", lambda task_id: None)  # the planner never sees the flag
+    started = threading.Event()
+    stuck = long_task()
+
+    async def reap_a_stuck_task() -> tuple[bool, BaseException | None]:
+        running = asyncio.ensure_future(own.run(stuck, on_progress=lambda _p: started.set()))
+        while not started.is_set():
+            await asyncio.sleep(0.01)
+        killed = await own.reap(stuck.task_id, grace_s=0.2)
+        try:
+            await running
+        except WorkerLost as exc:
+            return killed, exc
+        return killed, None
+
+    try:
+        killed, error = loop.run(reap_a_stuck_task(), timeout=60)
+        assert killed and isinstance(error, WorkerLost)
+        assert own.healthy()  # rebuilt at once
+        after = loop.run(own.run(task("astar", Problem(OPEN_GRID, (0.5, 0.5), (9.5, 9.5)))))
+        assert after.status is Status.SOLVED
+        assert not loop.run(own.reap("no-such-task", grace_s=0.0))  # nothing to kill
+    finally:
+        loop.run(own.close())

@@ -4,8 +4,11 @@ map at the edge of the coordinate range must keep its geometry (the HTTP cases a
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
+from planners.fuzzy import obstacle_distances, repulsion
+from planners.grid import GridEnv
 from planners.polygons import PolygonEnv
 from planners.problem import Budget, Problem, Status
 from planners.runner import run
@@ -42,3 +45,14 @@ def test_vertices_one_metre_apart_at_1e9_are_distinct() -> None:
     triangle = [[1e9 - 1, 1e9 - 1], [1e9, 1e9 - 1], [1e9, 1e9]]
     env = PolygonEnv.from_spec([triangle], bounds=(1e9 - 10, 1e9 - 10, 1e9 + 10, 1e9 + 10))
     assert env.obstacles[0].area == pytest.approx(0.5)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_fdt_apf_repulsion_is_summed_without_one_grid_per_obstacle(seed: int) -> None:
+    """``repulsion`` (memory of two grids; a random 2000x2000 map asked for 8 TiB) is exactly
+    the sum over ``obstacle_distances`` it replaces."""
+    blocked = np.random.default_rng(seed).random((30, 40)) < 0.15
+    env = GridEnv(blocked, 0.7, (0.0, 0.0))
+    with np.errstate(divide="ignore"):
+        expected = (2.5 / obstacle_distances(env)).sum(axis=0)
+    assert np.array_equal(repulsion(env, 2.5), expected)

@@ -420,6 +420,29 @@ def test_hostile_inputs_checked_in_the_worker_fail_the_job(
     assert done["state"] == "failed" and done["error"]["code"] == code, done
 
 
+def test_a_job_past_its_hard_cap_fails_with_timeout_and_its_worker_is_reaped(
+    server: LiveServer, api: httpx.Client, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A planner that never polls its budget (simulated: the stop flag is not delivered and the
+    cap is shorter than the planner's own deadline) fails the job with TIMEOUT; its process is
+    killed and the pool rebuilt, so the next job runs."""
+    jobs = manager(server)
+    backend = server.app.state.backend
+    monkeypatch.setattr(jobs, "hard_cap_grace_s", -1.5)  # cap = 2 s - 1.5 s
+    monkeypatch.setattr(backend, "cancel", lambda task_id: None)
+    generation = backend._generation
+    job = wait_for(api, submit(api, long_request(2.0))["id"])
+    assert job["state"] == "failed" and job["error"]["code"] == "TIMEOUT", job
+    assert "hard cap" in job["error"]["detail"]
+    deadline = time.monotonic() + 30
+    while backend._generation is generation and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert backend._generation is not generation  # the stuck worker was killed, pool rebuilt
+    monkeypatch.undo()
+    after = wait_for(api, submit(api, grid_request("astar"))["id"])
+    assert after["state"] == "succeeded"
+
+
 def test_finished_jobs_expire_after_the_ttl(server: LiveServer, api: httpx.Client) -> None:
     jobs = manager(server)
     saved = jobs.job_ttl_s
