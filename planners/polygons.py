@@ -60,7 +60,9 @@ class PolygonEnv:
         holes = tuple(
             _polygon(pts, f"map.obstacles.{i}", f"Obstacle {i}") for i, pts in enumerate(obstacles)
         )
-        return PolygonEnv(outer, holes)
+        env = PolygonEnv(outer, holes)
+        _check_not_thinner_than_the_tolerance(env)
+        return env
 
     # -- derived geometry ---------------------------------------------------------------
     @cached_property
@@ -132,6 +134,26 @@ class PolygonEnv:
             )
         grown = tuple(p.buffer(robot_radius, join_style=join_style) for p in self.obstacles)
         return PolygonEnv(boundary, grown)
+
+
+def _check_not_thinner_than_the_tolerance(env: PolygonEnv) -> None:
+    """Collision checks tolerate ``TOLERANCE x scale``: an obstacle thinner than twice that
+    would be invisible to them (a 4 m square on a 2e9 m map), so it is refused, by index."""
+    if not env.obstacles:
+        return
+    tolerance = TOLERANCE * env.scale
+    shrunk = shapely.buffer(
+        np.array(env.obstacles, dtype=object), -2 * tolerance, quad_segs=1, join_style="mitre"
+    )
+    thin = np.flatnonzero(shapely.is_empty(shrunk))
+    if len(thin):
+        i = int(thin[0])
+        raise InvalidInput(
+            f"Obstacle {i} is thinner than {4 * tolerance:g} m, the collision tolerance of a "
+            f"map {env.scale:g} m across (1e-9 of its size); make the map smaller or the "
+            "obstacle bigger.",
+            field=f"map.obstacles.{i}",
+        )
 
 
 def _polygon(points: Sequence[Sequence[float]], field: str, name: str) -> Polygon:

@@ -461,6 +461,16 @@ BAD_REQUESTS: list[tuple[str, Any, int, str, str | None]] = [
         "raster_resolution",
     ),
     (
+        "obstacle thinner than the collision tolerance of a 2e9 m map",
+        {
+            **_polygons([]),
+            "map": {"kind": "polygons", "bounds": [-1e9, -1e9, 1e9, 1e9], "obstacles": [SQUARE]},
+        },
+        422,
+        "VALIDATION_ERROR",
+        "map.obstacles.0",
+    ),
+    (
         "ants x iterations over the limit",
         grid_request("aco", params={"ants": 1000, "iterations": 10_000}),
         422,
