@@ -21,6 +21,11 @@ from planners.problem import InvalidInput, Motion
 FREE_CHARS = frozenset(".G")
 BLOCKED_CHARS = frozenset("@OTW#")
 _EPS = 1e-9
+# character code → 0 unknown, 1 free, 2 blocked (a table lookup; codes >= 127 read as unknown)
+_CHAR_KIND = np.zeros(128, dtype=np.uint8)
+_CHAR_KIND[[ord(c) for c in FREE_CHARS]] = 1
+_CHAR_KIND[[ord(c) for c in BLOCKED_CHARS]] = 2
+_CHAR_KIND.setflags(write=False)
 
 
 @dataclass(frozen=True, eq=False)
@@ -59,9 +64,9 @@ class GridEnv:
                     field=f"map.rows.{i}",
                 )
         text = np.frombuffer("".join(rows).encode("utf-32-le"), dtype=np.uint32)
-        free = np.isin(text, [ord(c) for c in FREE_CHARS])
-        blocked = np.isin(text, [ord(c) for c in BLOCKED_CHARS])
-        bad = ~(free | blocked)
+        kind = _CHAR_KIND[np.minimum(text, _CHAR_KIND.size - 1)]  # 0 bad, 1 free, 2 blocked
+        blocked = kind == 2
+        bad = kind == 0
         if bad.any():
             k = int(np.flatnonzero(bad)[0])
             r, c = divmod(k, width)

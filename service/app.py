@@ -63,6 +63,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(algorithms.router)
     app.include_router(health.router)
     app.include_router(jobs.router)
+    app.add_middleware(plan.PlanFastPath)  # POST /v1/plan without FastAPI's routing costs
     app.add_middleware(BodyLimit, max_body_bytes=settings.max_body_bytes)
     app.add_middleware(CatchAll)  # added last = outermost
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]

@@ -7,6 +7,7 @@ from typing import Any
 
 from fastapi import APIRouter, Request
 from starlette.responses import Response
+from starlette.types import ASGIApp, Receive, Scope, Send
 
 from schemas.problems import ProblemDetails
 from schemas.requests import plan_request_adapter
@@ -49,7 +50,48 @@ async def plan(request: Request) -> Response:
     """Plan a path in the worker pool and answer the result (hard time cap)."""
     body = await read_plan_request(request)
     wire = await plan_now(request.app.state, body)
+    return _json_response(wire)
+
+
+def _json_response(wire: dict[str, Any]) -> Response:
     return Response(
         json.dumps(wire, allow_nan=False, separators=(",", ":")),
         media_type="application/json",
     )
+
+
+class PlanFastPath:
+    """``POST /v1/plan`` served straight from the middleware stack (pure ASGI).
+
+    The same code as the route above, without FastAPI's per-request routing, dependency and
+    exit-stack machinery (about a third of the API process's CPU per plan under load). An
+    exception is answered by the app's own exception handler for its type (problem+json), as
+    the route's would be; one without a handler propagates to ``CatchAll``. Every other method
+    and path goes through FastAPI, and the route stays registered for OpenAPI.
+    """
+
+    def __init__(self, app: ASGIApp) -> None:
+        self.app = app
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        if scope["type"] != "http" or scope["method"] != "POST" or scope["path"] != "/v1/plan":
+            await self.app(scope, receive, send)
+            return
+        request = Request(scope, receive)
+        try:
+            body = await read_plan_request(request)
+            response = _json_response(await plan_now(request.app.state, body))
+        except Exception as exc:
+            handler = _handler_for(request.app.exception_handlers, exc)
+            if handler is None:
+                raise
+            response = await handler(request, exc)
+        await response(scope, receive, send)
+
+
+def _handler_for(handlers: dict[Any, Any], exc: Exception) -> Any:
+    """The registered exception handler for ``exc``'s type or its nearest base, else None."""
+    for cls in type(exc).__mro__:
+        if cls in handlers:
+            return handlers[cls]
+    return None
