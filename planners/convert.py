@@ -60,7 +60,9 @@ def rasterise(env: PolygonEnv, resolution: float, *, max_cells: int | None = Non
         y0 = ymin + (h - rows - 1) * resolution
         boxes = shapely.box(x0, y0, x0 + resolution, y0 + resolution)
         area = shapely.area(shapely.intersection(boxes, geom))
-        hit = area > _AREA_EPS * cell_area
+        # relative to the smaller of cell and obstacle: an obstacle far smaller than a cell
+        # (a 10 m square in a 1e7 m cell) still blocks the cells it is in
+        hit = area > _AREA_EPS * min(cell_area, geom.area)
         blocked[rows[hit], cols[hit]] = True
 
     for obstacle in env.obstacles:

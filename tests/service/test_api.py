@@ -471,6 +471,22 @@ BAD_REQUESTS: list[tuple[str, Any, int, str, str | None]] = [
         "map.obstacles.0",
     ),
     (
+        "obstacle far smaller than a raster cell (was dropped, then a 500)",
+        {
+            **polygon_request("astar", raster_resolution=None),
+            "map": {
+                "kind": "polygons",
+                "bounds": [-1e9, -1e9, 1e9, 1e9],
+                "obstacles": [[[-10, -10], [10, -10], [10, 10], [-10, 10]]],
+            },
+            "start": [-2e5, -2e5],
+            "goal": [2e5, 2e5],
+        },
+        422,
+        "START_OCCUPIED",
+        "start",
+    ),
+    (
         "ants x iterations over the limit",
         grid_request("aco", params={"ants": 1000, "iterations": 10_000}),
         422,
