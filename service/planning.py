@@ -88,7 +88,8 @@ async def plan_now(app_state: Any, request: RequestBase) -> dict[str, Any]:
             return await backend.run(task)
 
     try:
-        result = await asyncio.wait_for(run_in_slot(), hard_cap)
+        async with asyncio.timeout(hard_cap):  # unlike wait_for, no extra task per request
+            result = await run_in_slot()
     except TimeoutError:
         backend.cancel(task.task_id)
         reap = getattr(backend, "reap_later", None)  # killed if it ignores its stop flag

@@ -39,6 +39,7 @@ class Task:
     compare_optimal: bool = False
     max_cells: int | None = None
     slot: int = -1  # cancel-flag slot, assigned by the backend on submission
+    progress: bool = True  # send progress reports (False when nobody listens: POST /v1/plan)
 
 
 @dataclass
@@ -83,7 +84,7 @@ def execute(task: Task) -> PlanResult:
     pids = _channels.pids
     if pids is not None and 0 <= slot < len(pids):  # which process runs it (crash triage)
         pids[slot] = os.getpid()
-    sender = _ProgressSender(task.task_id, _channels.progress)
+    sender = _ProgressSender(task.task_id, _channels.progress if task.progress else None)
     budget = Budget(task.time_limit_s, stop=stop, progress=sender.send if sender.queue else None)
     try:
         return run(

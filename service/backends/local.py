@@ -197,7 +197,8 @@ class LocalBackend:
         if on_progress is not None:
             self._listeners[task.task_id] = on_progress
         try:
-            future = generation.pool.submit(worker.execute, replace(task, slot=slot))
+            submitted = replace(task, slot=slot, progress=on_progress is not None)
+            future = generation.pool.submit(worker.execute, submitted)
         except (BrokenProcessPool, RuntimeError) as exc:
             self._release(task.task_id, slot)
             await self._rebuild(generation)

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import json
 from typing import Any
 
 from fastapi import APIRouter, Request
+from pydantic_core import to_json
 from starlette.responses import Response
 from starlette.types import ASGIApp, Receive, Scope, Send
 
@@ -54,10 +54,9 @@ async def plan(request: Request) -> Response:
 
 
 def _json_response(wire: dict[str, Any]) -> Response:
-    return Response(
-        json.dumps(wire, allow_nan=False, separators=(",", ":")),
-        media_type="application/json",
-    )
+    """Compact JSON by pydantic-core's encoder (about 4x faster than ``json.dumps`` on a
+    result); ``wire`` is plain JSON data already (``jsonable``: NaN/Infinity are null)."""
+    return Response(to_json(wire, inf_nan_mode="null"), media_type="application/json")
 
 
 class PlanFastPath:
