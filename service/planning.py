@@ -85,6 +85,13 @@ async def plan_now(app_state: Any, request: RequestBase) -> dict[str, Any]:
 
     async def run_in_slot() -> PlanResult:
         async with jobs.slot() if jobs is not None else contextlib.nullcontext():
+            try:
+                return await backend.run(task)
+            except WorkerLost as exc:
+                if exc.suspect:
+                    raise
+            # innocent: another task's worker died (or was reaped) and took this one's along;
+            # the pool is rebuilt, so run it again once, within the same hard cap
             return await backend.run(task)
 
     try:

@@ -225,3 +225,40 @@ def test_a_planner_that_ignores_its_stop_flag_is_reaped(
         assert not loop.run(own.reap("no-such-task", grace_s=0.0))  # nothing to kill
     finally:
         loop.run(own.close())
+
+
+class _CrashyBackend:
+    """Fails each task with WorkerLost (innocent or not) once, then plans it for real."""
+
+    def __init__(self, *, suspect: bool) -> None:
+        self.suspect = suspect
+        self.calls = 0
+
+    async def run(self, task: Task, **_: Any) -> Any:
+        self.calls += 1
+        if self.calls == 1:
+            raise WorkerLost("another worker process died", suspect=self.suspect)
+        return worker.execute(task)
+
+    def cancel(self, task_id: str) -> None:
+        pass
+
+
+@pytest.mark.parametrize("suspect", [False, True])
+def test_a_plan_that_lost_its_worker_to_another_task_is_run_again(suspect: bool) -> None:
+    """One task reaped past its hard cap breaks the pool under every in-flight task: the
+    innocent POST /v1/plan requests are run again at once instead of answering 503."""
+    from schemas.requests import parse_request
+
+    state = type("State", (), {})()
+    state.settings = make_settings()
+    state.backend = _CrashyBackend(suspect=suspect)
+    body = {"map": {"kind": "grid", "rows": [".."]}, "start": [0.5, 0.5], "goal": [1.5, 0.5]}
+    request = parse_request({**body, "algorithm": "astar"})
+    if suspect:
+        with pytest.raises(ProblemError) as info:
+            asyncio.run(plan_now(state, request))
+        assert info.value.code == "WORKER_LOST" and info.value.status == 503
+    else:
+        assert asyncio.run(plan_now(state, request))["status"] == "SOLVED"
+    assert state.backend.calls == (1 if suspect else 2)
