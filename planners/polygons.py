@@ -142,9 +142,9 @@ def _check_not_thinner_than_the_tolerance(env: PolygonEnv) -> None:
     if not env.obstacles:
         return
     tolerance = TOLERANCE * env.scale
-    shrunk = shapely.buffer(
-        np.array(env.obstacles, dtype=object), -2 * tolerance, quad_segs=1, join_style="mitre"
-    )
+    xmin, ymin, _, _ = env.boundary.bounds  # shifted to the map's corner: no 1e9-scale rounding
+    local = shapely.transform(np.array(env.obstacles, dtype=object), lambda c: c - (xmin, ymin))
+    shrunk = shapely.buffer(local, -2 * tolerance, quad_segs=1, join_style="mitre")
     thin = np.flatnonzero(shapely.is_empty(shrunk))
     if len(thin):
         i = int(thin[0])
