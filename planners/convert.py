@@ -36,8 +36,9 @@ def rasterise(env: PolygonEnv, resolution: float, *, max_cells: int | None = Non
     w = max(1, math.ceil(wf - 1e-9))
     h = max(1, math.ceil(hf - 1e-9))
     if max_cells is not None and w * h > max_cells:
+        cells = f"{h}x{w} = {h * w}" if h * w < 10**15 else f"about {hf:.3g}x{wf:.3g}"
         raise InvalidInput(
-            f"Rasterising at resolution {resolution} gives {h}x{w} = {h * w} cells; the limit is "
+            f"Rasterising at resolution {resolution} gives {cells} cells; the limit is "
             f"{max_cells}.",
             code="LIMIT_EXCEEDED",
             field="raster_resolution",
