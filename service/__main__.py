@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gc
 import signal
 from types import FrameType
 
@@ -20,9 +21,14 @@ def _exit_after_graceful_shutdown(signum: int, frame: FrameType | None) -> None:
 def main() -> None:
     settings = Settings()
     signal.signal(signal.SIGTERM, _exit_after_graceful_shutdown)
+    app = create_app(settings)
+    # Everything imported and built so far lives as long as the process: keep it out of the
+    # cyclic GC's full collections (each walked ~116k objects, a ~60 ms pause under load).
+    gc.collect()
+    gc.freeze()
     try:
         uvicorn.run(
-            create_app(settings),
+            app,
             host=settings.host,
             port=settings.port,
             log_level=settings.log_level,
