@@ -203,10 +203,14 @@ class LocalBackend:
             self._release(task.task_id, slot)
             await self._rebuild(generation)
             raise WorkerLost(f"the planning pool was broken: {exc}", suspect=False) from exc
-        future.add_done_callback(lambda _f: self._ended(future, task.task_id, slot))
+        # One hop back to the loop per task: the done callback frees the slot and settles
+        # ``waiter`` in a single call (asyncio.wrap_future would add a second wake-up).
+        waiter: asyncio.Future[PlanResult] = asyncio.get_running_loop().create_future()
+        future.add_done_callback(lambda _f: self._ended(future, task.task_id, slot, waiter))
         try:
-            return await asyncio.wrap_future(future)
+            return await waiter
         except asyncio.CancelledError:
+            future.cancel()  # still queued in the pool: it never runs (as with wrap_future)
             self._cancel[slot] = 1  # the caller gave up: stop the planner at its next check
             raise
         except BrokenProcessPool as exc:
@@ -295,16 +299,30 @@ class LocalBackend:
                 del self._slots[task_id]
                 self._listeners.pop(task_id, None)
 
-    def _ended(self, future: Any, task_id: str, slot: int) -> None:
-        """Done callback (pool thread): note the task's worker pid, then free its slot."""
+    def _ended(
+        self, future: Any, task_id: str, slot: int, waiter: asyncio.Future[PlanResult]
+    ) -> None:
+        """Done callback (pool thread): note the task's worker pid, then hand over to the loop
+        (free the slot, settle ``waiter``)."""
         future.worker_pid = int(self._pids[slot]) if slot >= 0 else 0
-        self._release_threadsafe(task_id, slot)
-
-    def _release_threadsafe(self, task_id: str, slot: int) -> None:
-        loop = self._loop
-        if loop is not None and not loop.is_closed():
+        loop = waiter.get_loop()
+        if not loop.is_closed():
             with contextlib.suppress(RuntimeError):  # loop closed meanwhile
-                loop.call_soon_threadsafe(self._release, task_id, slot)
+                loop.call_soon_threadsafe(self._settle, future, task_id, slot, waiter)
+
+    def _settle(
+        self, future: Any, task_id: str, slot: int, waiter: asyncio.Future[PlanResult]
+    ) -> None:
+        """On the loop: free the task's slot, then pass its outcome to the awaiting ``run``."""
+        self._release(task_id, slot)
+        if waiter.done():  # the caller gave up (cancelled)
+            return
+        if future.cancelled():
+            waiter.cancel()
+        elif (exc := future.exception()) is not None:
+            waiter.set_exception(exc)
+        else:
+            waiter.set_result(future.result())
 
     def pid_of(self, task_id: str) -> int | None:
         """The worker process running ``task_id``, once its task has started."""
