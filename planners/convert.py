@@ -47,8 +47,10 @@ def rasterise(env: PolygonEnv, resolution: float, *, max_cells: int | None = Non
     cell_area = resolution * resolution
 
     def mark(geom: shapely.Geometry) -> None:
-        """Block cells overlapped with positive area by ``geom``. Strategy: only the cells in
-        the geometry's bounding box are tested, all at once with vectorised shapely."""
+        """Block cells overlapped with positive area by ``geom``. Strategy: of the cells in the
+        geometry's bounding box, those properly inside the (prepared) geometry are blocked and
+        those it does not touch are free, both by vectorised predicates; only the cells on its
+        boundary need the overlap area (``_boundary_areas``)."""
         gx0, gy0, gx1, gy1 = geom.bounds
         c0 = max(0, int(math.floor((gx0 - xmin) / resolution)))
         c1 = min(w - 1, int(math.floor((gx1 - xmin) / resolution)))
@@ -60,10 +62,14 @@ def rasterise(env: PolygonEnv, resolution: float, *, max_cells: int | None = Non
         x0 = xmin + cols * resolution
         y0 = ymin + (h - rows - 1) * resolution
         boxes = shapely.box(x0, y0, x0 + resolution, y0 + resolution)
-        area = shapely.area(shapely.intersection(boxes, geom))
+        shapely.prepare(geom)
+        hit = shapely.contains_properly(geom, boxes)
+        edge = shapely.intersects(geom, boxes) & ~hit
         # relative to the smaller of cell and obstacle: an obstacle far smaller than a cell
         # (a 10 m square in a 1e7 m cell) still blocks the cells it is in
-        hit = area > _AREA_EPS * min(cell_area, geom.area)
+        threshold = _AREA_EPS * min(cell_area, geom.area)
+        i, j, area = _boundary_areas(geom, edge, x0[0], y0[:, 0], resolution)
+        hit[i[area > threshold], j[area > threshold]] = True
         blocked[rows[hit], cols[hit]] = True
 
     for obstacle in env.obstacles:
@@ -72,6 +78,29 @@ def rasterise(env: PolygonEnv, resolution: float, *, max_cells: int | None = Non
     if not outside.is_empty:
         mark(outside)
     return GridEnv(blocked, float(resolution), (xmin, ymin))
+
+
+def _boundary_areas(
+    geom: shapely.Geometry, edge: np.ndarray, x0: np.ndarray, y0: np.ndarray, resolution: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Area of ``geom`` in each ``edge`` cell (row i has bottom ``y0[i]``, column j has left
+    ``x0[j]``), as ``(i, j, area)``. Strategy: per row with edge cells, ``geom`` is first cut
+    to the row's strip, then the edge cells of the row are intersected with that strip, all
+    at once; a cell meets far fewer vertices than the whole geometry has. Only robust
+    overlay is used (``clip_by_rect`` is faster but returns wrong pieces when a polygon edge
+    lies on the rectangle)."""
+    xa, xb = x0[0], x0[-1] + resolution
+    found_i, found_j, found_area = [], [], []
+    for i in np.flatnonzero(edge.any(axis=1)):
+        strip = shapely.intersection(geom, box(xa, y0[i], xb, y0[i] + resolution))
+        js = np.flatnonzero(edge[i])
+        cells = shapely.box(x0[js], y0[i], x0[js] + resolution, y0[i] + resolution)
+        found_i.append(np.full(len(js), i))
+        found_j.append(js)
+        found_area.append(shapely.area(shapely.intersection(cells, strip)))
+    if not found_i:
+        return np.empty(0, dtype=np.intp), np.empty(0, dtype=np.intp), np.empty(0)
+    return np.concatenate(found_i), np.concatenate(found_j), np.concatenate(found_area)
 
 
 def grid_to_polygons(grid: GridEnv) -> PolygonEnv:

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import shapely
@@ -75,6 +77,96 @@ def test_rasterise_is_conservative(seed: int) -> None:
     blocked_area = shapely.area(shapely.intersection(squares, env.obstacle_union))
     assert np.all(blocked_area[~grid.blocked] < 1e-9)
     assert np.all(blocked_area[grid.blocked] > 0)
+
+
+def _rasterise_reference(env: PolygonEnv, resolution: float) -> np.ndarray:
+    """The original rasterise: the overlap area of every cell in each obstacle's bounding box,
+    by one shapely intersection per cell. Slow but obviously right: the oracle."""
+    xmin, ymin, xmax, ymax = env.extent
+    w = max(1, math.ceil((xmax - xmin) / resolution - 1e-9))
+    h = max(1, math.ceil((ymax - ymin) / resolution - 1e-9))
+    blocked = np.zeros((h, w), dtype=bool)
+
+    def mark(geom: shapely.Geometry) -> None:
+        gx0, gy0, gx1, gy1 = geom.bounds
+        c0 = max(0, int(math.floor((gx0 - xmin) / resolution)))
+        c1 = min(w - 1, int(math.floor((gx1 - xmin) / resolution)))
+        r_top = max(0, h - 1 - int(math.floor((gy1 - ymin) / resolution)))
+        r_bot = min(h - 1, h - 1 - int(math.floor((gy0 - ymin) / resolution)))
+        if c1 < c0 or r_bot < r_top:
+            return
+        rows, cols = np.mgrid[r_top : r_bot + 1, c0 : c1 + 1]
+        x0 = xmin + cols * resolution
+        y0 = ymin + (h - rows - 1) * resolution
+        boxes = shapely.box(x0, y0, x0 + resolution, y0 + resolution)
+        area = shapely.area(shapely.intersection(boxes, geom))
+        hit = area > 1e-9 * min(resolution * resolution, geom.area)
+        blocked[rows[hit], cols[hit]] = True
+
+    for obstacle in env.obstacles:
+        mark(obstacle)
+    outside = box(xmin, ymin, xmin + w * resolution, ymin + h * resolution).difference(env.boundary)
+    if not outside.is_empty:
+        mark(outside)
+    return blocked
+
+
+def _random_map(rng: np.random.Generator) -> PolygonEnv:
+    """Star-shaped (non-convex) obstacles of 3-30 vertices, some crossing the boundary, some
+    with vertices on cell lines, inside a non-convex, off-grid boundary."""
+    obstacles = []
+    for _ in range(int(rng.integers(1, 7))):
+        n = int(rng.integers(3, 31))
+        centre = rng.uniform(-1, 11, size=2)
+        angles = np.sort(rng.uniform(0, 2 * np.pi, size=n))
+        radii = rng.uniform(0.05, 3.0, size=n)
+        pts = centre + np.column_stack([radii * np.cos(angles), radii * np.sin(angles)])
+        if rng.random() < 0.5:
+            pts = np.round(pts * 2) / 2  # vertices on the 0.5 m lattice
+        poly = shapely.Polygon(pts)
+        if poly.is_valid and poly.area > 1e-3:
+            obstacles.append(pts.tolist())
+    boundary: list[list[float]] = [
+        [0, 0],
+        [10.3, 0],
+        [10.3, 9.7],
+        [6, 9.7],
+        [6, 5.2],
+        [3.1, 5.2],
+        [3.1, 9.7],
+        [0, 9.7],
+    ]
+    try:
+        return PolygonEnv.from_spec(obstacles, boundary=boundary)
+    except InvalidInput:  # e.g. an obstacle outside the boundary
+        return PolygonEnv.from_spec([], boundary=boundary)
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_rasterise_matches_the_reference_implementation(seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    env = _random_map(rng)
+    for resolution in (1.0, 0.5, 0.3, 0.1):
+        np.testing.assert_array_equal(
+            rasterise(env, resolution).blocked, _rasterise_reference(env, resolution)
+        )
+
+
+def test_rasterise_matches_the_reference_on_a_many_vertex_star() -> None:
+    """Thin spikes make almost every cell of the ring a boundary cell."""
+    n = 400
+    a = np.arange(n) * 2 * np.pi / n
+    r = np.where(np.arange(n) % 2 == 0, 9.0, 4.0)
+    star = np.column_stack([10 + r * np.cos(a), 10 + r * np.sin(a)])
+    env = PolygonEnv.from_spec([star.tolist()], bounds=[0, 0, 20, 20])
+    grid = rasterise(env, 0.5)
+    assert 0 < grid.blocked.sum() < grid.blocked.size
+    np.testing.assert_array_equal(grid.blocked, _rasterise_reference(env, 0.5))
+
+
+def test_rasterise_tiny_obstacle_inside_one_huge_cell_blocks_it() -> None:
+    env = PolygonEnv.from_spec([[[1, 1], [1.01, 1], [1.01, 1.01]]], bounds=[0, 0, 2e3, 1e3])
+    np.testing.assert_array_equal(rasterise(env, 1e3).blocked, [[True, False]])
 
 
 # -- grid_to_polygons -------------------------------------------------------------------------
@@ -166,7 +258,7 @@ def test_visibility_graph_on_a_grid_respects_the_pinch_rule() -> None:
     result = run("visibility_graph", Problem(grid, (0.5, 1.5), (1.5, 2.5)), seed=0)
     assert result.status is Status.SOLVED and result.length is not None
     assert result.length == pytest.approx(2 + 2**0.5, abs=1e-9)  # via (1, 1), (2, 1), (2, 2)
-    assert grid.path_free(result.path)
+    assert result.path is not None and grid.path_free(result.path)
 
 
 @pytest.mark.parametrize("width", [10, 1200, 3000])
