@@ -3,6 +3,8 @@
 - ``rasterise``: a polygon workspace to a grid; a cell is blocked when an obstacle's interior
   (or the outside of the workspace) overlaps the cell with positive area, so every grid-valid
   path is also polygon-valid.
+  Interior and untouched cells are found by prepared predicates; the overlap area of
+  boundary cells comes from Green's theorem over the edges cut at the grid lines.
 - ``grid_to_polygons``: blocked cells to polygons (the union of cell squares); where two blocked
   cells touch only at a corner a tiny square joins them, keeping the grid rule that a path may
   not pass between them.
@@ -14,6 +16,7 @@ import math
 
 import numpy as np
 import shapely
+from numba import njit
 from shapely.geometry import MultiPolygon, Polygon, box
 
 from planners.grid import GridEnv
@@ -50,7 +53,7 @@ def rasterise(env: PolygonEnv, resolution: float, *, max_cells: int | None = Non
         """Block cells overlapped with positive area by ``geom``. Strategy: of the cells in the
         geometry's bounding box, those properly inside the (prepared) geometry are blocked and
         those it does not touch are free, both by vectorised predicates; only the cells on its
-        boundary need the overlap area (``_boundary_areas``)."""
+        boundary need the overlap area (``_overlap_areas``)."""
         gx0, gy0, gx1, gy1 = geom.bounds
         c0 = max(0, int(math.floor((gx0 - xmin) / resolution)))
         c1 = min(w - 1, int(math.floor((gx1 - xmin) / resolution)))
@@ -68,8 +71,16 @@ def rasterise(env: PolygonEnv, resolution: float, *, max_cells: int | None = Non
         # relative to the smaller of cell and obstacle: an obstacle far smaller than a cell
         # (a 10 m square in a 1e7 m cell) still blocks the cells it is in
         threshold = _AREA_EPS * min(cell_area, geom.area)
-        i, j, area = _boundary_areas(geom, edge, x0[0], y0[:, 0], resolution)
-        hit[i[area > threshold], j[area > threshold]] = True
+        if edge.any():
+            area = _overlap_areas(
+                geom,
+                float(x0[0, 0]),
+                float(y0[-1, 0]),
+                resolution,
+                h=edge.shape[0],
+                w=edge.shape[1],
+            )
+            hit |= edge & (area > threshold)
         blocked[rows[hit], cols[hit]] = True
 
     for obstacle in env.obstacles:
@@ -80,27 +91,82 @@ def rasterise(env: PolygonEnv, resolution: float, *, max_cells: int | None = Non
     return GridEnv(blocked, float(resolution), (xmin, ymin))
 
 
-def _boundary_areas(
-    geom: shapely.Geometry, edge: np.ndarray, x0: np.ndarray, y0: np.ndarray, resolution: float
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Area of ``geom`` in each ``edge`` cell (row i has bottom ``y0[i]``, column j has left
-    ``x0[j]``), as ``(i, j, area)``. Strategy: per row with edge cells, ``geom`` is first cut
-    to the row's strip, then the edge cells of the row are intersected with that strip, all
-    at once; a cell meets far fewer vertices than the whole geometry has. Only robust
-    overlay is used (``clip_by_rect`` is faster but returns wrong pieces when a polygon edge
-    lies on the rectangle)."""
-    xa, xb = x0[0], x0[-1] + resolution
-    found_i, found_j, found_area = [], [], []
-    for i in np.flatnonzero(edge.any(axis=1)):
-        strip = shapely.intersection(geom, box(xa, y0[i], xb, y0[i] + resolution))
-        js = np.flatnonzero(edge[i])
-        cells = shapely.box(x0[js], y0[i], x0[js] + resolution, y0[i] + resolution)
-        found_i.append(np.full(len(js), i))
-        found_j.append(js)
-        found_area.append(shapely.area(shapely.intersection(cells, strip)))
-    if not found_i:
-        return np.empty(0, dtype=np.intp), np.empty(0, dtype=np.intp), np.empty(0)
-    return np.concatenate(found_i), np.concatenate(found_j), np.concatenate(found_area)
+def _overlap_areas(
+    geom: shapely.Geometry, x_left: float, y_bottom: float, resolution: float, *, h: int, w: int
+) -> np.ndarray:
+    """Area of polygonal ``geom`` in each cell of the ``h`` x ``w`` block whose bottom-left
+    corner is ``(x_left, y_bottom)`` (rows run downwards). Strategy: Green's theorem over the
+    oriented rings in block-local coordinates (``_ring_coverage``), linear in the number of
+    edge/grid-line crossings instead of one polygon overlay per cell."""
+    parts = shapely.get_parts(shapely.orient_polygons(geom))  # shells CCW, holes CW
+    parts = parts[shapely.get_type_id(parts) == shapely.GeometryType.POLYGON]
+    rings = [shapely.get_coordinates(r) for r in shapely.get_rings(parts)]
+    if not rings:
+        return np.zeros((h, w))
+    offsets = np.cumsum([0] + [len(r) for r in rings])
+    coords = np.concatenate(rings) - np.array([x_left, y_bottom])
+    return _ring_coverage(coords, offsets, float(resolution), h, w)
+
+
+@njit(cache=True)
+def _ring_coverage(
+    coords: np.ndarray, offsets: np.ndarray, resolution: float, h: int, w: int
+) -> np.ndarray:
+    """Signed area enclosed by the closed rings ``coords[offsets[k]:offsets[k + 1]]`` in each
+    cell of an ``h`` x ``w`` grid with its bottom-left corner at the origin (row 0 = top).
+    Each edge is cut at the grid lines; a piece in cell (r, c) adds the integral of
+    ``x - x_c`` over its ``dy`` to the cell and ``resolution * dy`` to every cell left of it
+    (a suffix sum per row), so a cell gets the integral of the winding number over it."""
+    area = np.zeros((h, w))
+    cover = np.zeros((h, w))
+    cuts = np.empty(h + w + 8)
+    for k in range(len(offsets) - 1):
+        for p in range(offsets[k], offsets[k + 1] - 1):
+            ax, ay = coords[p, 0], coords[p, 1]
+            bx, by = coords[p + 1, 0], coords[p + 1, 1]
+            if ay == by:
+                continue  # a horizontal edge encloses nothing
+            cuts[0], cuts[1] = 0.0, 1.0
+            n = 2
+            # only the grid lines of the block (and its sides) cut: at most h + w + 2 cuts
+            for line in range(
+                max(math.floor(min(ay, by) / resolution) + 1, 0),
+                min(math.floor(max(ay, by) / resolution), h) + 1,
+            ):
+                t = (line * resolution - ay) / (by - ay)
+                if 0.0 < t < 1.0:
+                    cuts[n] = t
+                    n += 1
+            if ax != bx:
+                for line in range(
+                    max(math.floor(min(ax, bx) / resolution) + 1, 0),
+                    min(math.floor(max(ax, bx) / resolution), w) + 1,
+                ):
+                    t = (line * resolution - ax) / (bx - ax)
+                    if 0.0 < t < 1.0:
+                        cuts[n] = t
+                        n += 1
+            ts = np.sort(cuts[:n])
+            for q in range(n - 1):
+                t0, t1 = ts[q], ts[q + 1]
+                if t1 <= t0:
+                    continue
+                px, py = ax + t0 * (bx - ax), ay + t0 * (by - ay)
+                qx, qy = (bx, by) if t1 == 1.0 else (ax + t1 * (bx - ax), ay + t1 * (by - ay))
+                dy = qy - py
+                mx, my = 0.5 * (px + qx), 0.5 * (py + qy)
+                if my < 0.0 or my > h * resolution:
+                    continue  # above or below the block: no cell's business
+                c = min(max(math.floor(mx / resolution), 0), w - 1)
+                r = h - 1 - min(max(math.floor(my / resolution), 0), h - 1)
+                area[r, c] += min(max(mx - c * resolution, 0.0), resolution) * dy
+                cover[r, c] += resolution * dy
+    for r in range(h):
+        acc = 0.0
+        for c in range(w - 1, -1, -1):
+            area[r, c] += acc
+            acc += cover[r, c]
+    return area
 
 
 def grid_to_polygons(grid: GridEnv) -> PolygonEnv:
