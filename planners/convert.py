@@ -3,8 +3,8 @@
 - ``rasterise``: a polygon workspace to a grid; a cell is blocked when an obstacle's interior
   (or the outside of the workspace) overlaps the cell with positive area, so every grid-valid
   path is also polygon-valid.
-  Interior and untouched cells are found by prepared predicates; the overlap area of
-  boundary cells comes from Green's theorem over the edges cut at the grid lines.
+  The overlap areas come from Green's theorem over the edges cut at the grid lines (numba),
+  not from one polygon overlay per cell.
 - ``grid_to_polygons``: blocked cells to polygons (the union of cell squares); where two blocked
   cells touch only at a corner a tiny square joins them, keeping the grid rule that a path may
   not pass between them.
@@ -50,10 +50,9 @@ def rasterise(env: PolygonEnv, resolution: float, *, max_cells: int | None = Non
     cell_area = resolution * resolution
 
     def mark(geom: shapely.Geometry) -> None:
-        """Block cells overlapped with positive area by ``geom``. Strategy: of the cells in the
-        geometry's bounding box, those properly inside the (prepared) geometry are blocked and
-        those it does not touch are free, both by vectorised predicates; only the cells on its
-        boundary need the overlap area (``_overlap_areas``)."""
+        """Block cells overlapped with positive area by ``geom``. Strategy: the overlap area of
+        every cell in the geometry's bounding box at once (``_overlap_areas``); only cells
+        barely above the threshold are confirmed with a (prepared) intersects predicate."""
         gx0, gy0, gx1, gy1 = geom.bounds
         c0 = max(0, int(math.floor((gx0 - xmin) / resolution)))
         c1 = min(w - 1, int(math.floor((gx1 - xmin) / resolution)))
@@ -64,23 +63,20 @@ def rasterise(env: PolygonEnv, resolution: float, *, max_cells: int | None = Non
         rows, cols = np.mgrid[r_top : r_bot + 1, c0 : c1 + 1]
         x0 = xmin + cols * resolution
         y0 = ymin + (h - rows - 1) * resolution
-        boxes = shapely.box(x0, y0, x0 + resolution, y0 + resolution)
-        shapely.prepare(geom)
-        hit = shapely.contains_properly(geom, boxes)
-        edge = shapely.intersects(geom, boxes) & ~hit
         # relative to the smaller of cell and obstacle: an obstacle far smaller than a cell
         # (a 10 m square in a 1e7 m cell) still blocks the cells it is in
         threshold = _AREA_EPS * min(cell_area, geom.area)
-        if edge.any():
-            area = _overlap_areas(
-                geom,
-                float(x0[0, 0]),
-                float(y0[-1, 0]),
-                resolution,
-                h=edge.shape[0],
-                w=edge.shape[1],
-            )
-            hit |= edge & (area > threshold)
+        area = _overlap_areas(
+            geom, float(x0[0, 0]), float(y0[-1, 0]), resolution, h=rows.shape[0], w=rows.shape[1]
+        )
+        hit = area > threshold
+        # A cell the geometry does not even touch has overlap 0; rounding can leave a trace
+        # (far below the threshold, but checked): near-threshold cells must intersect it.
+        doubt = hit & (area < 1e3 * threshold)
+        if doubt.any():
+            shapely.prepare(geom)
+            x, y = x0[doubt], y0[doubt]
+            hit[doubt] = shapely.intersects(geom, shapely.box(x, y, x + resolution, y + resolution))
         blocked[rows[hit], cols[hit]] = True
 
     for obstacle in env.obstacles:
