@@ -175,22 +175,18 @@ class SqliteJobStore(JobStore):
         return await self._call(insert)
 
     async def get(self, job_id: str) -> JobRecord | None:
-        now = time.time()
-
-        def select(db: sqlite3.Connection) -> JobRecord | None:
-            row = db.execute(
-                f"SELECT {_COLUMNS} FROM jobs WHERE id = ? AND {_LIVE}", (job_id, now)
-            ).fetchone()
-            return None if row is None else _record(row)
-
-        return await self._call(select)
+        return await self._live_one("id", job_id)
 
     async def by_idempotency_key(self, key: str) -> JobRecord | None:
+        return await self._live_one("idempotency_key", key)
+
+    async def _live_one(self, column: str, value: str) -> JobRecord | None:
+        """The unexpired job whose ``column`` (a fixed name, never user input) is ``value``."""
         now = time.time()
 
         def select(db: sqlite3.Connection) -> JobRecord | None:
             row = db.execute(
-                f"SELECT {_COLUMNS} FROM jobs WHERE idempotency_key = ? AND {_LIVE}", (key, now)
+                f"SELECT {_COLUMNS} FROM jobs WHERE {column} = ? AND {_LIVE}", (value, now)
             ).fetchone()
             return None if row is None else _record(row)
 

@@ -75,13 +75,7 @@ class Service:
         below = self.descendants()
         self.proc.kill()
         self.proc.wait(timeout=10)
-        for pid in below:
-            try:
-                os.kill(pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-        self.client.close()
-        self.log.close()
+        self._reap(below)
 
     def stop(self) -> None:
         below = self.descendants()
@@ -91,6 +85,10 @@ class Service:
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.wait(timeout=10)
+        self._reap(below)
+
+    def _reap(self, below: list[int]) -> None:
+        """SIGKILL the processes the service left behind, then close the client and log."""
         for pid in below:
             try:
                 os.kill(pid, signal.SIGKILL)
