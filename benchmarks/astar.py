@@ -38,7 +38,7 @@ from planners.problem import Budget, Problem  # noqa: E402
 from planners.runner import reachable, run  # noqa: E402
 from planners.search import AStarParams, plan_astar  # noqa: E402
 
-MOVINGAI = ROOT / ".." / "shared" / "benchmarks" / "movingai"
+MOVINGAI = ROOT / "tests" / "data" / "movingai"
 VENV = ROOT / ".bench" / "astar-venv"
 ANCHOR = "nano-astar==0.1.2"
 

@@ -73,7 +73,7 @@ def aco_map() -> list[str]:
     return [("." * 2 + "#" * 26 + "." * 2) if r % 6 == 3 else "." * 30 for r in range(30)]
 
 
-MOVINGAI = ROOT.parent / "shared" / "benchmarks" / "movingai"
+MOVINGAI = ROOT / "tests" / "data" / "movingai"
 
 
 def movingai_astar() -> dict[str, Any]:

@@ -1,7 +1,7 @@
 """Seed 004's comparison tables (shortest path, number of turns, best iteration) for our planners.
 
 Runs ``aco``, ``aco_hybrid`` (each initial-pheromone option), ``astar`` and ``theta_star`` with
-default parameters on the two 20x20 maps of ``shared/benchmarks/seeds/aco_grid_maps.json`` (no
+default parameters on the two 20x20 maps of ``tests/data/aco_grids/aco_grid_maps.json`` (no
 corner cutting) and on a 30x30 map of our own, over 10 fixed seeds, and prints the paper's numbers
 beside them. The paper's maps were NOT published, so its rows are not comparable cell for cell.
 
@@ -24,7 +24,7 @@ from planners import runner  # noqa: E402
 from planners.grid import GridEnv  # noqa: E402
 from planners.problem import Problem, Status  # noqa: E402
 
-SEED_MAPS = ROOT / ".." / "shared" / "benchmarks" / "seeds" / "aco_grid_maps.json"
+SEED_MAPS = ROOT / "tests" / "data" / "aco_grids" / "aco_grid_maps.json"
 PAPER = {  # seed 004's "Our Algorithm" rows: shortest path (cm), turns, best iteration
     "20x20": (29.2, 7, 17),
     "30x30": (47.4, 7, 12),

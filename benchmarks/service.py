@@ -28,7 +28,7 @@ from planners.problem import Problem
 from planners.runner import run, warm_up
 
 ROOT = Path(__file__).resolve().parents[1]
-MOVINGAI = ROOT.parent / "shared" / "benchmarks" / "movingai"
+MOVINGAI = ROOT / "tests" / "data" / "movingai"
 MAP = "random-64-64-10"
 
 

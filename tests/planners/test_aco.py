@@ -16,7 +16,7 @@ from planners.aco.lattice import grid_lattice
 from planners.grid import GridEnv
 from planners.problem import Budget, Convergence, InvalidInput, Motion, PlanResult, Problem, Status
 
-SEEDS = Path(__file__).resolve().parents[2] / ".." / "shared" / "benchmarks" / "seeds"
+SEEDS = Path(__file__).resolve().parents[1] / "data" / "aco_grids"
 MAPS = json.loads((SEEDS / "aco_grid_maps.json").read_text())["maps"]
 NO_CUT = "8_connected_no_corner_cutting (MovingAI rule)"
 

@@ -1,4 +1,4 @@
-"""A*, Dijkstra and Theta* against the Moving AI benchmarks (``shared/benchmarks/movingai``).
+"""A*, Dijkstra and Theta* against the Moving AI benchmarks (``tests/data/movingai``).
 
 Each scenario line gives the proven optimal 8-connected, no-corner-cutting length. Moving AI
 coordinates are x = column, y = row from the top; on ``GridEnv.from_rows(map rows)`` (resolution
@@ -23,10 +23,17 @@ from planners.problem import Budget, PlanResult, Problem, Status
 from planners.registry import REGISTRY
 from planners.runner import run
 
-DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "benchmarks" / "movingai"
+DATA = Path(__file__).resolve().parents[1] / "data" / "movingai"
 SCENARIO_FILES = sorted(DATA.glob("*.scen")) + sorted(DATA.glob("variants/*/*.scen"))
 FILE_IDS = [str(p.relative_to(DATA)) for p in SCENARIO_FILES]
 SAMPLE = 20  # lines per file in the fast suite
+
+
+def test_the_benchmark_data_is_in_the_repo() -> None:
+    """36 scenario files over 18 maps (tests/data/movingai/README.md); a missing folder fails
+    here instead of collecting nothing."""
+    assert len(SCENARIO_FILES) == 36, DATA
+    assert len(list(DATA.glob("*.map"))) == 18, DATA
 
 
 @dataclass(frozen=True)

@@ -1,6 +1,6 @@
 """visibility_graph: exact lengths on the external benchmark cases and on hand-made maps.
 
-The reference data is ``shared/benchmarks/polygons`` (extremitypathfinder's and pyvisgraph's
+The reference data is ``tests/data/polygons`` (extremitypathfinder's and pyvisgraph's
 test cases). Every returned path is checked collision-free on the map as given.
 """
 
@@ -27,7 +27,7 @@ from planners.registry import REGISTRY
 from planners.runner import run
 from planners.visibility import VisibilityGraph, build, plan
 
-DATA = Path(__file__).resolve().parents[2] / ".." / "shared" / "benchmarks" / "polygons"
+DATA = Path(__file__).resolve().parents[1] / "data" / "polygons"
 
 
 @cache
@@ -69,6 +69,12 @@ def query_ids() -> list[tuple[str, tuple[float, float], tuple[float, float], flo
         out.append((q["env"], s, g, q["expected_length"]))
         out.append((q["env"], g, s, q["expected_length"]))
     return out
+
+
+def test_the_reference_cases_are_all_there() -> None:
+    """39 extremitypathfinder queries and 14 invalid points (tests/data/polygons/README.md)."""
+    assert len(query_ids()) == 78  # every query both ways
+    assert len(cases()["invalid_queries"]) == 14
 
 
 def test_registry_entry() -> None:
