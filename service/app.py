@@ -14,13 +14,15 @@ from typing import Any
 
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
+from fastapi.routing import APIRoute
 
+from schemas import examples
 from service import errors
 from service.backends.local import LocalBackend
 from service.errors import PROBLEM_JSON
 from service.jobs import start_jobs
 from service.middleware import BodyLimit, CatchAll
-from service.routes import algorithms, health, jobs, plan
+from service.routes import algorithms, health, jobs, plan, ui
 from service.settings import Settings
 
 log = logging.getLogger("service")
@@ -55,6 +57,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         version="0.1.0",
         description=DESCRIPTION,
         lifespan=lifespan,
+        docs_url=None,  # served by service.routes.ui from vendored files (no CDN)
+        redoc_url=None,
+        generate_unique_id_function=operation_id,
     )
     app.state.settings = settings
     app.state.ready_checks = {}
@@ -63,11 +68,21 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(algorithms.router)
     app.include_router(health.router)
     app.include_router(jobs.router)
+    app.include_router(ui.router)
+    app.mount(ui.STATIC_URL, ui.static_files(), name="static")
     app.add_middleware(plan.PlanFastPath)  # POST /v1/plan without FastAPI's routing costs
     app.add_middleware(BodyLimit, max_body_bytes=settings.max_body_bytes)
     app.add_middleware(CatchAll)  # added last = outermost
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
     return app
+
+
+def operation_id(route: APIRoute) -> str:
+    """A route's operationId when its decorator gives none: its function name in camelCase
+    (``list_maps`` -> ``listMaps``). The core routes name theirs explicitly, so renaming a
+    function never changes a published id."""
+    head, *rest = route.name.split("_")
+    return head + "".join(part.capitalize() for part in rest)
 
 
 def _openapi(app: FastAPI) -> dict[str, Any]:
@@ -89,5 +104,37 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
                     content = response.get("content", {})
                     if str(status)[0] in "45" and "application/json" in content:
                         content[PROBLEM_JSON] = content.pop("application/json")
+        _add_examples(schema)
         app.openapi_schema = schema
     return app.openapi_schema
+
+
+# operationId -> where its examples go: request examples, and answers per status code
+_PLAN_BODY = ("createJob", "plan")
+
+
+def _add_examples(schema: dict[str, Any]) -> None:
+    """Request and response examples (``schemas.examples``) on the operations they belong to."""
+    for path in schema.get("paths", {}).values():
+        for operation in path.values():
+            op = operation.get("operationId")
+            responses = operation.get("responses", {})
+            if op in _PLAN_BODY:
+                body = operation.get("requestBody", {}).get("content", {}).get("application/json")
+                if body is not None:
+                    body["examples"] = examples.openapi_request_examples()
+                problem = responses.get("422", {}).get("content", {}).get(PROBLEM_JSON)
+                if problem is not None:
+                    problem["examples"] = {
+                        "start_occupied": {
+                            "summary": "Start inside an obstacle",
+                            "value": examples.PROBLEM_EXAMPLE,
+                        }
+                    }
+            answers = {"plan": ("200", examples.PLAN_RESULT_EXAMPLE)}
+            answers["createJob"] = ("202", examples.JOB_EXAMPLE)
+            if op in answers:
+                status, value = answers[op]
+                content = responses.get(status, {}).get("content", {}).get("application/json")
+                if content is not None:
+                    content["example"] = value

@@ -39,7 +39,12 @@ def catalogue(settings: Settings) -> AlgorithmsResponse:
     return AlgorithmsResponse(algorithms=infos, limits=limits)
 
 
-@router.get("/algorithms", response_model=AlgorithmsResponse, summary="List the planners")
+@router.get(
+    "/algorithms",
+    response_model=AlgorithmsResponse,
+    summary="List the planners and the limits",
+    operation_id="listAlgorithms",
+)
 async def algorithms(request: Request) -> Any:
     """Every planner with its map kinds, description, citation and params schema; the limits."""
     cached: AlgorithmsResponse | None = getattr(request.app.state, "catalogue", None)

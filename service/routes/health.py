@@ -16,13 +16,13 @@ ReadyCheck = Callable[[], bool | Awaitable[bool]]
 router = APIRouter(tags=["health"])
 
 
-@router.get("/livez", summary="Liveness: the process answers")
+@router.get("/livez", summary="Liveness: the process answers", operation_id="livez")
 async def livez() -> dict[str, str]:
     """Liveness: the API process is up and its event loop answers."""
     return {"status": "ok"}
 
 
-@router.get("/readyz", summary="Readiness: the pool (and store) can serve")
+@router.get("/readyz", summary="Readiness: the pool (and store) can serve", operation_id="readyz")
 async def readyz(request: Request) -> Response:
     """Readiness: every registered check passes (worker pool alive; job store reachable)."""
     checks: dict[str, ReadyCheck] = getattr(request.app.state, "ready_checks", {})

@@ -104,6 +104,7 @@ def job_response(record: JobRecord, status: int = 200, **headers: str) -> Respon
     status_code=202,
     response_model=Job,
     summary="Submit a planning job",
+    operation_id="createJob",
     openapi_extra=REQUEST_BODY,
     responses={
         202: {"description": "Accepted; the job is stored and queued.", "model": Job},
@@ -129,6 +130,7 @@ async def submit_job(
     "",
     response_model=JobPage,
     summary="List jobs, newest first",
+    operation_id="listJobs",
     responses={422: _PROBLEM},
 )
 async def list_jobs(
@@ -160,6 +162,7 @@ async def list_jobs(
     "/{job_id}",
     response_model=Job,
     summary="Get a job",
+    operation_id="getJob",
     responses={404: _PROBLEM},
 )
 async def get_job(record: Annotated[JobRecord, Depends(existing_job)]) -> Response:
@@ -171,6 +174,7 @@ async def get_job(record: Annotated[JobRecord, Depends(existing_job)]) -> Respon
     "/{job_id}/cancel",
     response_model=Job,
     summary="Cancel a job (idempotent)",
+    operation_id="cancelJob",
     responses={404: _PROBLEM},
 )
 async def cancel_job(job_id: JobId, manager: Manager) -> Response:
@@ -185,6 +189,7 @@ async def cancel_job(job_id: JobId, manager: Manager) -> Response:
     "/{job_id}",
     status_code=204,
     summary="Forget a job",
+    operation_id="deleteJob",
     responses={404: _PROBLEM},
 )
 async def delete_job(job_id: JobId, manager: Manager) -> Response:
@@ -198,6 +203,7 @@ async def delete_job(job_id: JobId, manager: Manager) -> Response:
     "/{job_id}/events",
     response_class=EventSourceResponse,
     summary="Follow a job as Server-Sent Events",
+    operation_id="jobEvents",
     responses={
         200: {
             "description": "text/event-stream: `state` (JobSummary JSON), `progress` "

@@ -44,6 +44,7 @@ REQUEST_BODY = {
     response_model=PlanResultModel,
     responses=ERRORS,
     summary="Plan a path now",
+    operation_id="plan",
     openapi_extra=REQUEST_BODY,
 )
 async def plan(request: Request) -> Response:

@@ -1,0 +1,219 @@
+"""OpenAPI examples: one plan request per map kind and per planner family, and answers.
+
+Each request example is a real request: ``tests/service/test_docs.py`` validates every example
+against the published schema (jsonschema) and sends every request example to the running app,
+which must answer ``SOLVED``. The ``astar`` result example is the app's real answer to the first
+request (the test compares them, except for the timing).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+# A factory-like polygon layout (metres): a triangle and a rectangle between S and T.
+_FACTORY = {
+    "kind": "polygons",
+    "bounds": [0, 0, 50, 40],
+    "obstacles": [
+        [[10, 10], [20, 10], [15, 20]],
+        [[25, 15], [35, 15], [35, 30], [25, 30]],
+    ],
+}
+_TINY_ROWS = {
+    "kind": "grid",
+    "resolution": 1.0,
+    "origin": [0, 0],
+    "rows": ["....#", ".##.#", "....."],
+}
+_WALLS_ROWS = {
+    "kind": "grid",
+    "resolution": 1.0,
+    "origin": [0, 0],
+    "rows": [
+        "..........",
+        "..####....",
+        ".....#....",
+        "..#..#.##.",
+        "..#.......",
+        "..#####...",
+        "..........",
+    ],
+}
+
+# name -> OpenAPI Example Object (summary, description, value)
+PLAN_REQUEST_EXAMPLES: dict[str, dict[str, Any]] = {
+    "grid_rows_astar": {
+        "summary": "Grid (rows) · exact search: A*",
+        "description": "Moving AI characters, top row first; cell centres are at x + 0.5, "
+        "y + 0.5; compare_optimal adds the optimum and the gap.",
+        "value": {
+            "map": _TINY_ROWS,
+            "start": [0.5, 2.5],
+            "goal": [4.5, 0.5],
+            "algorithm": "astar",
+            "compare_optimal": True,
+        },
+    },
+    "grid_cells_theta_star": {
+        "summary": "Grid (0/1 cells) · any-angle search: Theta*",
+        "description": "A 0.5 m grid given as 0 (free) / 1 (blocked) cells.",
+        "value": {
+            "map": {
+                "kind": "grid",
+                "resolution": 0.5,
+                "origin": [0, 0],
+                "cells": [
+                    [0, 0, 0, 0, 0, 0],
+                    [0, 1, 1, 1, 1, 0],
+                    [0, 0, 0, 0, 1, 0],
+                    [0, 0, 0, 0, 0, 0],
+                ],
+            },
+            "start": [0.25, 1.75],
+            "goal": [2.75, 0.25],
+            "algorithm": "theta_star",
+        },
+    },
+    "grid_aco_hybrid": {
+        "summary": "Grid · ant colony: aco_hybrid (seed 004)",
+        "description": "A seeded stochastic planner: the same seed gives the same result; "
+        "convergence has one row per iteration.",
+        "value": {
+            "map": _WALLS_ROWS,
+            "start": [0.5, 6.5],
+            "goal": [9.5, 0.5],
+            "algorithm": "aco_hybrid",
+            "params": {"ants": 20, "iterations": 30},
+            "seed": 7,
+            "time_limit_s": 10,
+            "compare_optimal": True,
+        },
+    },
+    "grid_fdt_apf": {
+        "summary": "Grid · fuzzy decision tree: fdt_apf (seed 001)",
+        "description": "A reactive planner on a potential-field environment matrix.",
+        "value": {
+            "map": {
+                "kind": "grid",
+                "resolution": 1.0,
+                "origin": [0, 0],
+                "rows": [
+                    "..........",
+                    "..........",
+                    "...##.....",
+                    "...##.....",
+                    "..........",
+                    "..........",
+                ],
+            },
+            "start": [0.5, 5.5],
+            "goal": [9.5, 0.5],
+            "algorithm": "fdt_apf",
+        },
+    },
+    "polygons_visibility_graph": {
+        "summary": "Polygons · exact: visibility graph",
+        "description": "The Euclidean optimum among the obstacles grown by the robot radius.",
+        "value": {
+            "map": _FACTORY,
+            "start": [5, 35],
+            "goal": [45, 5],
+            "algorithm": "visibility_graph",
+            "robot_radius": 0.5,
+        },
+    },
+    "polygons_aco_maklink": {
+        "summary": "Polygons · MAKLINK ant colony: aco_maklink (seed 003)",
+        "description": "The colony walks the MAKLINK network of link midpoints; the result "
+        "carries the graph.",
+        "value": {
+            "map": _FACTORY,
+            "start": [5, 35],
+            "goal": [45, 5],
+            "algorithm": "aco_maklink",
+            "params": {"ants": 20, "iterations": 50},
+            "seed": 7,
+            "compare_optimal": True,
+        },
+    },
+    "polygons_rasterised_astar": {
+        "summary": "Polygons on a grid planner: A* at raster_resolution",
+        "description": "A grid planner rasterises a polygon map at raster_resolution metres.",
+        "value": {
+            "map": {
+                "kind": "polygons",
+                "bounds": [0, 0, 20, 10],
+                "obstacles": [
+                    [[5, 0], [7, 0], [7, 7], [5, 7]],
+                    [[12, 3], [14, 3], [14, 10], [12, 10]],
+                ],
+            },
+            "start": [1, 1],
+            "goal": [19, 9],
+            "algorithm": "astar",
+            "raster_resolution": 0.5,
+        },
+    },
+}
+
+# The app's answer to PLAN_REQUEST_EXAMPLES["grid_rows_astar"] (planning time aside).
+PLAN_RESULT_EXAMPLE: dict[str, Any] = {
+    "status": "SOLVED",
+    "path": [[0.5, 2.5], [1.5, 2.5], [2.5, 2.5], [3.5, 2.5], [3.5, 1.5], [3.5, 0.5], [4.5, 0.5]],
+    "length": 6.0,
+    "turns": 2,
+    "cells": [[0, 0], [0, 1], [0, 2], [0, 3], [1, 3], [2, 3], [2, 4]],
+    "raw": None,
+    "convergence": None,
+    "best_iteration": None,
+    "iterations": None,
+    "expanded": 8,
+    "planning_time_ms": 0.21,
+    "seed": 5378553316806395043,
+    "params": {"heuristic_weight": 1.0},
+    "optimal": 6.0,
+    "optimality_gap": 0.0,
+    "graph": None,
+    "extras": {},
+    "warnings": [],
+    "message": "",
+}
+
+# The app's answer to that request with "start": [1.5, 1.5] (inside the wall).
+PROBLEM_EXAMPLE: dict[str, Any] = {
+    "type": "https://pathplanner.dev/problems/start-occupied",
+    "title": "Start in an obstacle",
+    "status": 422,
+    "detail": "Start [1.5, 1.5] is inside an obstacle.",
+    "code": "START_OCCUPIED",
+    "instance": "/v1/plan",
+    "errors": [
+        {
+            "field": "start",
+            "pointer": "#/start",
+            "message": "Start [1.5, 1.5] is inside an obstacle.",
+            "type": "start_occupied",
+        }
+    ],
+}
+
+# POST /v1/jobs's 202 answer (id and times differ per job).
+JOB_EXAMPLE: dict[str, Any] = {
+    "id": "f5f004ef-8f30-4905-9af9-1e6dd83eb1eb",
+    "state": "queued",
+    "algorithm": "astar",
+    "created_at": "2026-12-15T07:16:21.675981+00:00",
+    "started_at": None,
+    "finished_at": None,
+    "expires_at": None,
+    "attempts": 0,
+    "cancel_requested": False,
+    "progress": None,
+    "error": None,
+    "result": None,
+}
+
+
+def openapi_request_examples() -> dict[str, dict[str, Any]]:
+    """The request examples as an OpenAPI ``examples`` map."""
+    return {name: dict(example) for name, example in PLAN_REQUEST_EXAMPLES.items()}
