@@ -23,7 +23,7 @@ from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 from shapely.geometry import Point, Polygon
 
-from planners.maklink import build_maklink
+from planners.maklink.graph import build_maklink
 from planners.polygons import PolygonEnv
 from planners.problem import Problem, Status
 from planners.runner import run

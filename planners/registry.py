@@ -10,9 +10,11 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from planners import aco_maklink, fuzzy, search, visibility
+from planners import fuzzy, search, visibility
 from planners.aco import classic as aco_classic
 from planners.aco import hybrid as aco_hybrid
+from planners.maklink import classic as maklink_classic
+from planners.maklink import improved as maklink_improved
 from planners.params import NoParams
 from planners.problem import PlanResult
 
@@ -74,8 +76,8 @@ REGISTRY: dict[str, PlannerSpec] = {
         any_angle=True,
     ),
     "aco_maklink_classic": PlannerSpec(
-        aco_maklink.plan_classic,
-        aco_maklink.MaklinkClassicParams,
+        maklink_classic.plan,
+        maklink_classic.MaklinkClassicParams,
         "polygons",
         "Seed 003's traditional ant colony on the MAKLINK network of link midpoints "
         "(eta = 1/d, constant evaporation).",
@@ -87,8 +89,8 @@ REGISTRY: dict[str, PlannerSpec] = {
         warm_params={"ants": 4, "iterations": 3},
     ),
     "aco_maklink": PlannerSpec(
-        aco_maklink.plan_improved,
-        aco_maklink.MaklinkParams,
+        maklink_improved.plan,
+        maklink_improved.MaklinkParams,
         "polygons",
         "Seed 003's improved ant colony on a MAKLINK graph: visible-node candidates, "
         "obstacle-avoidance and global heuristic, time-varying evaporation.",

@@ -12,7 +12,7 @@ from shapely.geometry import LineString, Polygon, box
 
 from planners.convert import grid_to_polygons
 from planners.grid import GridEnv
-from planners.maklink import Maklink, build_maklink, convex_workspace
+from planners.maklink.graph import Maklink, build_maklink, convex_workspace
 from planners.polygons import PolygonEnv
 from planners.problem import InvalidInput
 

@@ -11,9 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from planners.aco_maklink import MaklinkClassicParams, MaklinkParams
 from planners.grid import GridEnv
-from planners.maklink_colony import update_pheromone, walk_colony
+from planners.maklink.classic import MaklinkClassicParams
+from planners.maklink.improved import MaklinkParams
+from planners.maklink.kernels import update_pheromone, walk_colony
 from planners.params import build_params
 from planners.polygons import PolygonEnv
 from planners.problem import Budget, InvalidInput, Problem, Status

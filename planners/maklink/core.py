@@ -1,22 +1,9 @@
-"""Ant colonies on the MAKLINK graph for AGV path planning (seed 003, ``003_d2c73177e350b068.txt``).
+"""The loop both MAKLINK colonies share (seed 003, ``003_d2c73177e350b068.txt``, §3).
 
-``aco_maklink_classic`` is the paper's traditional colony: ants walk the MAKLINK network
-(Fig. 3) with ``η_ij = 1/d_ij``, pheromone on edges, constant evaporation ρ0.
-``aco_maklink`` is its improved colony: the candidate set is every unvisited node visible from
-the current one, the heuristic adds an obstacle-avoidance factor and a dynamic global term, and
-evaporation varies with time and clearance.
-
-Repairs (ALGORITHMS.md §3; eqs. (9)–(11), (16)–(17) were lost in extraction):
-- γ_ij, repaired: colliding edges are never candidates, so γ_ij = clip(clearance/safety_margin,
-  γ_min, 1) penalises edges that graze obstacles instead;
-- γ_ij, our repair of that repair: the margin is capped by the clearance of the edge's own end
-  points, min(safety_margin, c_i, c_j), else a goal within safety_margin of an obstacle makes
-  every edge into T look obstructed and ants postpone T until nothing else is left;
-- η'_ij = γ_ij / (d_ij + ω_j·d_jT), ω_j = M_current/M_max (reconstructed eq. (10)–(11));
-- ρ_ij(t) = min(ρ_max, ρ0·(1 + N_current/N_max)·(2 − γ_ij)) (reconstructed eq. (16)–(17));
-- "pheromone concentration 10, initial volatilisation 0.1, initial pheromone 0.004" are read as
-  Q = 10, ρ0 = 0.1, τ0 = 0.004;
-- smoothing (off by default) is the shared line-of-sight pass of ``planners.metrics``.
+``plan_colony`` builds the MAKLINK graph, proves S and T are located and connected, asks the
+variant for its ``Colony`` (candidate sets, γ, whether ω is on, ρ_ij(t)) and runs the
+iterations: walk the ants (``kernels.walk_colony``), record the convergence row, evaporate and
+deposit. Smoothing (off by default) is the shared line-of-sight pass of ``planners.metrics``.
 """
 
 from __future__ import annotations
@@ -26,20 +13,19 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import shapely
 from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 
 from planners import metrics
-from planners.maklink import Maklink, Network, build_maklink
-from planners.maklink_colony import update_pheromone, walk_colony
+from planners.maklink.graph import Maklink, Network, build_maklink
+from planners.maklink.kernels import update_pheromone, walk_colony
 from planners.params import param
 from planners.polygons import PolygonEnv
 from planners.problem import Budget, Convergence, PlanResult, Problem, RawPath, Status
 
 
 @dataclass(frozen=True)
-class MaklinkClassicParams:
+class ColonyParams:
     ants: int = param(20, doc="Ants per iteration (seed 003: 20).", ge=1, le=1000)
     iterations: int = param(100, doc="Iterations N_max (seed 003: 100).", ge=1, le=10000)
     alpha: float = param(1.0, doc="Pheromone weight α (seed 003: 1).", ge=0.0, le=20.0)
@@ -56,49 +42,39 @@ class MaklinkClassicParams:
 
 
 @dataclass(frozen=True)
-class MaklinkParams(MaklinkClassicParams):
-    rho_max: float = param(
-        0.5, doc="Upper bound ρ_max of the time-varying evaporation ρ_ij(t).", gt=0.0, lt=1.0
-    )
-    safety_margin: float = param(
-        1.0, doc="Clearance (m) at which the obstacle-avoidance factor γ_ij reaches 1.", gt=0.0
-    )
-    gamma_min: float = param(
-        0.05, doc="Floor γ_min of γ_ij for edges that touch an obstacle.", gt=0.0, le=1.0
-    )
+class Colony:
+    """What a variant hands the shared loop, precomputed once per problem (N nodes, the last
+    two S and T)."""
+
+    candidate: np.ndarray  # (N, N) bool: j may follow i
+    dist: np.ndarray  # (N, N) Euclidean distances
+    gamma: np.ndarray  # (N, N) obstacle-avoidance factor γ_ij (1 for the classic colony)
+    global_factor: bool  # ω_j = M_current / M_max in the heuristic (improved) or 0 (classic)
+    evaporation: Callable[[int], np.ndarray]  # ρ_ij for the 0-based iteration t
+
+    @property
+    def start(self) -> int:
+        return len(self.dist) - 2
+
+    @property
+    def goal(self) -> int:
+        return len(self.dist) - 1
 
 
-def plan_classic(
-    problem: Problem, params: MaklinkClassicParams, *, rng: np.random.Generator, budget: Budget
-) -> PlanResult:
-    return _plan(problem, params, rng=rng, budget=budget, improved=False)
+ColonyBuilder = Callable[[Maklink, Network, Budget], "Colony | Status"]
 
 
-def plan_improved(
-    problem: Problem, params: MaklinkParams, *, rng: np.random.Generator, budget: Budget
-) -> PlanResult:
-    return _plan(problem, params, rng=rng, budget=budget, improved=True)
+def distances(nodes: np.ndarray) -> np.ndarray:
+    return np.asarray(np.hypot(*(nodes[:, None, :] - nodes[None, :, :]).transpose(2, 0, 1)))
 
 
-@dataclass(frozen=True)
-class _Colony:
-    """Everything the walk needs, precomputed once per problem."""
-
-    candidate: np.ndarray
-    dist: np.ndarray
-    goal_dist: np.ndarray
-    gamma: np.ndarray
-    start: int
-    goal: int
-
-
-def _plan(
+def plan_colony(
     problem: Problem,
-    params: MaklinkClassicParams,
+    params: ColonyParams,
+    build: ColonyBuilder,
     *,
     rng: np.random.Generator,
     budget: Budget,
-    improved: bool,
 ) -> PlanResult:
     stop = budget.exhausted(0)
     if stop is not None:
@@ -117,7 +93,7 @@ def _plan(
         return PlanResult(
             Status.NO_VALID_PATH, graph=graph, message=f"{unlocated} (seed 003 rule 3)"
         )
-    colony = _colony(maklink, network, params, budget, improved=improved)
+    colony = build(maklink, network, budget)
     if isinstance(colony, Status):  # the budget ran out while the candidate sets were built
         return PlanResult(colony, graph=graph, message="budget ran out while testing visibility")
     if not _connected(colony):
@@ -127,7 +103,7 @@ def _plan(
             message="start and goal are not connected once obstacles are convex hulls "
             "(seed 003 rule 3)",
         )
-    return _run_colony(colony, network, maklink.workspace, params, graph, rng, budget, improved)
+    return _run_colony(colony, network, maklink.workspace, params, graph, rng, budget)
 
 
 def _unlocated(network: Network) -> str:
@@ -138,62 +114,10 @@ def _unlocated(network: Network) -> str:
     return ""
 
 
-def _colony(
-    maklink: Maklink,
-    network: Network,
-    params: MaklinkClassicParams,
-    budget: Budget,
-    *,
-    improved: bool,
-) -> _Colony | Status:
-    nodes = network.nodes
-    n = len(nodes)
-    dist = np.hypot(*(nodes[:, None, :] - nodes[None, :, :]).transpose(2, 0, 1))
-    start, goal = n - 2, n - 1
-    goal_dist = dist[:, goal].copy()
-    candidate = np.zeros((n, n), dtype=bool)
-    gamma = np.ones((n, n))
-    if improved and isinstance(params, MaklinkParams):
-        # Strategy: test every node pair (vectorised shapely, in chunks so that memory stays
-        # bounded and the budget is checked between them), mirror to both directions.
-        pi, pj = np.triu_indices(n, k=1)
-        workspace = maklink.workspace
-        obstacles = workspace.obstacle_union
-
-        def free(s: slice) -> np.ndarray:
-            return workspace.segments_free(nodes[pi[s]], nodes[pj[s]])
-
-        visible = _chunked(budget, len(pi), free, bool)
-        if isinstance(visible, Status):
-            return visible
-        i, j = pi[visible], pj[visible]
-        candidate[i, j] = candidate[j, i] = True
-
-        def distance(s: slice) -> np.ndarray:
-            lines = shapely.linestrings(np.stack([nodes[i[s]], nodes[j[s]]], axis=1))
-            return np.asarray(shapely.distance(lines, obstacles))
-
-        if not obstacles.is_empty:
-            clearance = _chunked(budget, len(i), distance, float)
-            if isinstance(clearance, Status):
-                return clearance
-            # An edge answers only for passing closer than its own end points (T beside a
-            # shelf must not make every edge into T look obstructed).
-            own = shapely.distance(shapely.points(nodes), obstacles)
-            scale = np.minimum(params.safety_margin, np.minimum(own[i], own[j]))
-            ratio = np.divide(clearance, scale, out=np.ones_like(clearance), where=scale > 0)
-            g = np.clip(ratio, params.gamma_min, 1.0)
-            gamma[i, j] = gamma[j, i] = g
-    else:
-        e = network.edges
-        candidate[e[:, 0], e[:, 1]] = candidate[e[:, 1], e[:, 0]] = True
-    return _Colony(candidate, dist, goal_dist, gamma, start, goal)
-
-
 _PAIR_CHUNK = 1024  # node pairs per vectorised shapely call (~0.1 s on a 2000-obstacle map)
 
 
-def _chunked(
+def chunked(
     budget: Budget, total: int, compute: Callable[[slice], np.ndarray], dtype: type
 ) -> np.ndarray | Status:
     """``compute`` over ``range(total)`` in chunks, concatenated; the budget's status if it
@@ -207,7 +131,7 @@ def _chunked(
     return np.concatenate(parts) if parts else np.zeros(0, dtype=dtype)
 
 
-def _connected(colony: _Colony) -> bool:
+def _connected(colony: Colony) -> bool:
     i, j = np.nonzero(colony.candidate)
     n = len(colony.dist)
     adjacency = coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n))
@@ -216,23 +140,19 @@ def _connected(colony: _Colony) -> bool:
 
 
 def _run_colony(
-    colony: _Colony,
+    colony: Colony,
     network: Network,
     workspace: PolygonEnv,
-    params: MaklinkClassicParams,
+    params: ColonyParams,
     graph: dict[str, Any],
     rng: np.random.Generator,
     budget: Budget,
-    improved: bool,
 ) -> PlanResult:
     n = len(colony.dist)
     n_iter = params.iterations
     tau = np.full((n, n), params.tau0)
     gamma_beta = colony.gamma**params.beta
-    if improved and isinstance(params, MaklinkParams):
-        rho0, rho_max = params.rho0, params.rho_max
-    else:
-        rho0, rho_max = params.rho0, params.rho0
+    goal_dist = colony.dist[:, colony.goal].copy()
     paths = np.full((params.ants, n), -1, dtype=np.int64)
     lengths = np.full(params.ants, np.inf)
     history = Convergence.empty(n_iter)
@@ -245,8 +165,9 @@ def _run_colony(
             break
         uniforms = rng.random((params.ants, n))
         walk_colony(
-            tau**params.alpha, gamma_beta, colony.candidate, colony.dist, colony.goal_dist,
-            improved, params.beta, colony.start, colony.goal, uniforms, paths, lengths,
+            tau**params.alpha, gamma_beta, colony.candidate, colony.dist, goal_dist,
+            colony.global_factor, params.beta, colony.start, colony.goal, uniforms, paths,
+            lengths,
         )  # fmt: skip
         arrived = np.isfinite(lengths)
         if arrived.any():
@@ -260,13 +181,7 @@ def _run_colony(
             history.best_length[t] = best_length
         history.arrived_fraction[t] = arrived.mean()
         history.elapsed_ms[t] = budget.elapsed_ms()
-        # ρ_ij(t) = min(ρ_max, ρ0·(1 + N_current/N_max)·(2 − γ_ij)); constant ρ0 for the classic.
-        evaporation = (
-            np.minimum(rho_max, rho0 * (1.0 + (t + 1) / n_iter) * (2.0 - colony.gamma))
-            if improved
-            else np.full((n, n), rho0)
-        )
-        update_pheromone(tau, evaporation, paths, lengths, params.Q)
+        update_pheromone(tau, colony.evaporation(t), paths, lengths, params.Q)
         done = t + 1
         budget.report(done, best_length if np.isfinite(best_length) else None)
     convergence = history.truncated(done)
