@@ -12,7 +12,9 @@ from typing import Any
 
 import numpy as np
 
-TURN_EPS = 1e-9  # radians: a heading change smaller than this is not a turn
+TURN_EPS = 1e-6  # radians: a heading change smaller than this is not a turn (at 1e7 m
+# coordinates a 1 m segment's heading is only known to ~2e-9 rad)
+ZERO_SEGMENT = 1e-9  # of the path's extent: shorter segments are rounding, not moves
 
 
 def length(path: np.ndarray) -> float:
@@ -28,7 +30,9 @@ def turns(path: np.ndarray) -> int:
     dropping zero-length segments (so collinear runs count once)."""
     pts = np.asarray(path, dtype=float)
     seg = np.diff(pts, axis=0)
-    seg = seg[np.hypot(seg[:, 0], seg[:, 1]) > 1e-12] if len(seg) else seg
+    if len(seg):
+        extent = float(np.ptp(pts, axis=0).max())
+        seg = seg[np.hypot(seg[:, 0], seg[:, 1]) > ZERO_SEGMENT * extent]
     if len(seg) < 2:
         return 0
     heading = np.arctan2(seg[:, 1], seg[:, 0])

@@ -101,17 +101,90 @@ def reachable(env: GridEnv | PolygonEnv, problem: Problem) -> bool:
     return bool(starts & goals)
 
 
-def stitch(path: np.ndarray, problem: Problem, *, reached: bool = True) -> np.ndarray:
+def stitch(
+    path: np.ndarray, problem: Problem, env: GridEnv | None = None, *, reached: bool = True
+) -> np.ndarray:
     """Make a grid path (cell centres) start at the exact start and, when it ``reached`` the
-    goal cell, end at the exact goal (a partial trajectory, e.g. LOCAL_MINIMUM, keeps its end)."""
-    pts = np.asarray(path, dtype=float)
-    start = np.array(problem.start, dtype=float)
-    goal = np.array(problem.goal, dtype=float)
-    if not np.allclose(pts[0], start, atol=1e-12):
-        pts = np.vstack([start, pts])
-    if reached and not np.allclose(pts[-1], goal, atol=1e-12):
-        pts = np.vstack([pts, goal])
+    goal cell, end at the exact goal (a partial trajectory, e.g. LOCAL_MINIMUM, keeps its end).
+
+    With ``env``, the path also never steps back to a cell centre that the next vertex is
+    visible past: the first (last) centre is dropped when the start (goal) sees the vertex
+    after (before) it under the shared line-of-sight rule. Without it (the ``raw`` lattice
+    path) the centres stay. Endpoints are compared exactly: a tolerance here would be relative
+    to the coordinates' magnitude, which at UTM-like origins is metres.
+    """
+    pts = np.asarray(path, dtype=float).reshape(-1, 2)
+    start = np.array(problem.start[:2], dtype=float)
+    goal = np.array(problem.goal[:2], dtype=float)
+    if len(pts) == 0 or not np.array_equal(pts[0], start):
+        pts = _trim_front(np.vstack([start, pts]), env)
+    if reached and not np.array_equal(pts[-1], goal):
+        pts = _trim_front(np.vstack([pts, goal])[::-1], env)[::-1]
+    if len(pts) == 1:  # start == goal exactly: the two-point path of length 0
+        pts = np.vstack([pts, pts])
+    return np.ascontiguousarray(pts)
+
+
+def _trim_front(pts: np.ndarray, env: GridEnv | None) -> np.ndarray:
+    """Drop the centre after ``pts[0]`` when ``pts[0]`` sees the vertex after it; then keep
+    dropping while the path would step backwards (an obtuse turn) to a vertex seen past."""
+    if env is None:
+        return pts
+    first = True
+    while len(pts) >= 3 and env.segment_free(pts[0], pts[2]):
+        backwards = float(np.dot(pts[1] - pts[0], pts[2] - pts[1])) <= 0.0
+        if not (first or backwards):
+            break
+        pts = np.delete(pts, 1, axis=0)
+        first = False
     return pts
+
+
+def trivial(env: GridEnv | PolygonEnv, problem: Problem) -> PlanResult | None:
+    """start == goal, or both in one grid cell with line of sight: the two-point path, without
+    asking the planner (a colony or a tree has nothing to decide there)."""
+    start, goal = problem.start[:2], problem.goal[:2]
+    same = tuple(start) == tuple(goal)
+    if not same and isinstance(env, GridEnv):
+        same = env.cell_of(start) == env.cell_of(goal) and env.segment_free(start, goal)
+    if not same:
+        return None
+    path = np.array([start, goal], dtype=float)
+    cell = env.cell_of(start) if isinstance(env, GridEnv) else None
+    cells = None if cell is None else np.array([cell])
+    return PlanResult(Status.SOLVED, path=path, cells=cells, expanded=0)
+
+
+def localised(problem: Problem) -> tuple[Problem, np.ndarray | None]:
+    """A grid problem moved to origin (0, 0), and the offset to move its answer back.
+
+    Planners and collision checks then work at the precision of the map (its cells), not of
+    the coordinates: at a UTM-like origin (5e6 m) a float64 coordinate is only good to 1e-9 m,
+    which is 2e-8 cells at 5 cm and turns a path along a corner into a collision."""
+    env = problem.env
+    if not isinstance(env, GridEnv) or env.origin == (0.0, 0.0):
+        return problem, None
+    ox, oy = env.origin
+    start = (problem.start[0] - ox, problem.start[1] - oy)
+    goal = (problem.goal[0] - ox, problem.goal[1] - oy)
+    local = replace(problem, env=replace(env, origin=(0.0, 0.0)), start=start, goal=goal)
+    return local, np.array([ox, oy])
+
+
+def to_world(result: PlanResult, problem: Problem, offset: np.ndarray | None) -> PlanResult:
+    """Move a localised result back; its ends are the request's points, bit for bit."""
+    if offset is None:
+        return result
+    start, goal = np.array(problem.start[:2], float), np.array(problem.goal[:2], float)
+    for holder in (result, result.raw):
+        if holder is None or holder.path is None:
+            continue
+        path = np.asarray(holder.path, dtype=float) + offset
+        path[0] = start
+        if result.status is Status.SOLVED:
+            path[-1] = goal
+        holder.path = path
+    return result
 
 
 def run(
@@ -125,6 +198,20 @@ def run(
     max_cells: int | None = None,
 ) -> PlanResult:
     """Plan ``problem`` with the registered planner ``name``; see the module docstring."""
+    local, offset = localised(problem)
+    result = _run_local(name, local, params, seed, budget, compare_optimal, max_cells)
+    return to_world(result, problem, offset)
+
+
+def _run_local(
+    name: str,
+    problem: Problem,
+    params: dict[str, Any] | None,
+    seed: int | None,
+    budget: Budget | None,
+    compare_optimal: bool,
+    max_cells: int | None,
+) -> PlanResult:
     t0 = time.perf_counter()
     spec = spec_for(name)
     built: Any = build_params(spec.params, params)
@@ -162,12 +249,12 @@ def run(
     if stop is not None:
         return finish(PlanResult(stop))
 
-    result = spec.plan(native, built, rng=rng, budget=budget)
+    result = trivial(env, problem) or spec.plan(native, built, rng=rng, budget=budget)
 
     if result.path is not None:
         path = np.asarray(result.path, dtype=float)
         if isinstance(env, GridEnv):
-            path = stitch(path, problem, reached=result.status is Status.SOLVED)
+            path = stitch(path, problem, env, reached=result.status is Status.SOLVED)
         if not given.path_free(path) or (env is not given and not env.path_free(path)):
             raise RuntimeError(f"planner {name!r} returned a colliding path")  # a bug, never hide
         result.path = path

@@ -130,9 +130,10 @@ def test_smoothing_never_lengthens_the_walk() -> None:
 def test_start_and_goal_in_one_cell() -> None:
     result = runner.run("aco", Problem(OPEN, (0.2, 4.2), (0.8, 4.9)), seed=1)
     assert result.status is Status.SOLVED
-    # The runner stitches the exact endpoints onto the one-cell path through its centre.
-    assert result.length == pytest.approx(np.hypot(0.3, 0.3) + np.hypot(0.3, 0.4))
-    assert result.iterations == 0 and result.best_iteration is None
+    # One cell with line of sight: the straight two-point path, no detour via the centre.
+    assert result.path.tolist() == [[0.2, 4.2], [0.8, 4.9]]
+    assert result.length == pytest.approx(np.hypot(0.6, 0.7))
+    assert result.iterations in (0, None) and result.best_iteration is None
 
 
 def test_edge_pheromone_option_arrives() -> None:

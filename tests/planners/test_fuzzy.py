@@ -240,7 +240,5 @@ def test_start_in_goal_cell(name: str) -> None:
     problem = Problem(env, (4.2, 4.2), (4.8, 4.7))
     result = run(name, problem, seed=0)
     assert result.status is Status.SOLVED
-    assert result.extras["steps"] == 0
-    assert result.path is not None and np.allclose(
-        result.path[[0, -1]], [problem.start, problem.goal]
-    )
+    assert result.path is not None
+    assert result.path.tolist() == [list(problem.start), list(problem.goal)]

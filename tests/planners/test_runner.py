@@ -41,8 +41,10 @@ def test_grid_path_is_stitched_to_exact_endpoints(monkeypatch: pytest.MonkeyPatc
     result = run("fake", Problem(GRID, (0.2, 0.3), (2.9, 2.9)), seed=1)
     assert result.status is Status.SOLVED
     assert result.path is not None
-    assert np.allclose(result.path[0], (0.2, 0.3)) and np.allclose(result.path[-1], (2.9, 2.9))
-    assert result.length == pytest.approx(np.hypot(0.3, 0.2) + 4 + np.hypot(0.4, 0.4))
+    # Exact ends; the first and last centres are dropped because the start sees (1.5, 0.5)
+    # and (2.5, 1.5) sees the goal: no step back to a centre the next vertex is visible past.
+    assert result.path.tolist() == [[0.2, 0.3], [1.5, 0.5], [2.5, 0.5], [2.5, 1.5], [2.9, 2.9]]
+    assert result.length == pytest.approx(np.hypot(1.3, 0.2) + 2 + np.hypot(0.4, 1.4))
     assert result.turns == 3
     assert result.seed == 1
 

@@ -132,9 +132,10 @@ def test_world_frame_resolution_and_origin() -> None:
     result = plan("astar", Problem(env, start, goal))
     assert result.path[0].tolist() == [10.25, -1.25]
     assert result.path[-1].tolist() == [11.9, -2.9]  # the runner stitches the exact goal
-    assert result.path[-2].tolist() == [11.75, -2.75]  # centre of the goal cell
+    # The goal cell's centre (11.75, -2.75) is dropped: the cell before it sees the goal.
+    assert result.path[-2].tolist() == [11.25, -2.75]
     centre_length = 0.5 * (4 + SQ2)
-    assert result.length == pytest.approx(centre_length + math.hypot(0.15, 0.15))
+    assert result.length == pytest.approx(centre_length - 0.5 + math.hypot(0.65, 0.15))
 
 
 # -- Dijkstra and A* agree; Theta* is any-angle ---------------------------------------------
