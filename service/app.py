@@ -19,6 +19,7 @@ from fastapi.routing import APIRoute
 from schemas import examples
 from service import errors
 from service.backends.local import LocalBackend
+from service.compression import GunzipRequest
 from service.errors import PROBLEM_JSON
 from service.jobs import start_jobs
 from service.middleware import BodyLimit, CatchAll
@@ -71,6 +72,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(ui.router)
     app.mount(ui.STATIC_URL, ui.static_files(), name="static")
     app.add_middleware(plan.PlanFastPath)  # POST /v1/plan without FastAPI's routing costs
+    app.add_middleware(GunzipRequest, max_body_bytes=settings.max_body_bytes)  # gzip bodies
     app.add_middleware(BodyLimit, max_body_bytes=settings.max_body_bytes)
     app.add_middleware(CatchAll)  # added last = outermost
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]

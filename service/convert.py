@@ -17,9 +17,10 @@ from typing import Any
 import numpy as np
 
 from planners.grid import GridEnv
+from planners.maps import parse_movingai, parse_occupancy_grid, parse_ros_map, quaternion_yaw
 from planners.polygons import PolygonEnv
 from planners.problem import Motion, PlanResult, Problem
-from schemas.maps import GridMap
+from schemas.maps import GridMap, MapRef, MapSource, MovingAiMap, OccupancyGridMap, PolygonMap
 from schemas.requests import RequestBase
 from service.errors import ProblemError, field_error
 from service.settings import Settings
@@ -44,16 +45,17 @@ def limit_exceeded(field: str, detail: str) -> ProblemError:
 def check_limits(request: RequestBase, settings: Settings, *, time_cap_s: float) -> None:
     """Raise LIMIT_EXCEEDED for a request over one of the service's semantic limits."""
     m = request.map
-    if isinstance(m, GridMap):
-        h, w = m.shape
+    if isinstance(m, GridMap | OccupancyGridMap):
+        h, w = m.shape if isinstance(m, GridMap) else (m.info.height, m.info.width)
         if h * w > settings.max_grid_cells:
-            where = "map.rows" if m.rows is not None else "map.cells"
+            where = "map.info" if isinstance(m, OccupancyGridMap) else "map.rows"
+            where = "map.cells" if isinstance(m, GridMap) and m.rows is None else where
             raise limit_exceeded(
                 where,
                 f"The grid has {h}x{w} = {h * w} cells; the limit is {settings.max_grid_cells} "
                 "(PLANNER_MAX_GRID_CELLS).",
             )
-    else:
+    elif isinstance(m, PolygonMap):
         if len(m.obstacles) > settings.max_polygons:
             raise limit_exceeded(
                 "map.obstacles",
@@ -85,27 +87,66 @@ def check_limits(request: RequestBase, settings: Settings, *, time_cap_s: float)
 
 
 def map_size(request: RequestBase) -> int:
-    """Grid cells or polygon vertices of the request's map (how costly it is to build)."""
+    """Grid cells, polygon vertices or encoded characters of the request's map (how costly it
+    is to build); 0 for a registered map (the worker has it built)."""
     m = request.map
     if isinstance(m, GridMap):
         h, w = m.shape
         return h * w
-    return sum(len(polygon) for polygon in m.obstacles)
+    if isinstance(m, PolygonMap):
+        return sum(len(polygon) for polygon in m.obstacles)
+    if isinstance(m, OccupancyGridMap):
+        return len(m.data)
+    if isinstance(m, MovingAiMap):
+        return len(m.text)
+    if isinstance(m, MapRef):
+        return 0
+    return len(m.image)
 
 
-def to_problem(request: RequestBase) -> Problem:
-    """Build the planners' problem; raises ``InvalidInput`` naming the bad row or polygon."""
-    m = request.map
-    env: GridEnv | PolygonEnv
+def map_env(m: MapSource, *, max_grid_cells: int | None = None) -> GridEnv | PolygonEnv:
+    """The planners' environment of a map's content; raises ``InvalidInput`` naming the bad
+    row, polygon, value or header (and ``LIMIT_EXCEEDED`` past ``max_grid_cells``)."""
     if isinstance(m, GridMap):
         if m.rows is not None:
-            env = GridEnv.from_rows(m.rows, m.resolution, m.origin)
-        else:
-            env = GridEnv.from_cells(m.cells or [], m.resolution, m.origin)
-    else:
-        env = PolygonEnv.from_spec(m.obstacles, bounds=m.bounds)
+            return GridEnv.from_rows(m.rows, m.resolution, m.origin)
+        return GridEnv.from_cells(m.cells or [], m.resolution, m.origin)
+    if isinstance(m, PolygonMap):
+        return PolygonEnv.from_spec(m.obstacles, bounds=m.bounds)
+    if isinstance(m, OccupancyGridMap):
+        pose = m.info.origin
+        q = pose.orientation
+        yaw = quaternion_yaw(q.x, q.y, q.z, q.w, field="map.info.origin.orientation")
+        return parse_occupancy_grid(
+            m.data,
+            width=m.info.width,
+            height=m.info.height,
+            resolution=m.info.resolution,
+            origin=(pose.position.x, pose.position.y),
+            yaw=yaw,
+            occupied_threshold=m.occupied_threshold,
+            unknown=m.unknown,
+            max_cells=max_grid_cells,
+        )
+    if isinstance(m, MovingAiMap):
+        return parse_movingai(
+            m.text, resolution=m.resolution, origin=m.origin, max_cells=max_grid_cells
+        )
+    return parse_ros_map(
+        m.yaml,
+        m.image,
+        occupied_threshold=m.occupied_threshold,
+        unknown=m.unknown,
+        max_cells=max_grid_cells,
+    )
+
+
+def to_problem(request: RequestBase, *, max_grid_cells: int | None = None) -> Problem:
+    """Build the planners' problem; raises ``InvalidInput`` naming the bad row or polygon."""
+    if isinstance(request.map, MapRef):
+        raise TypeError("a registered map is resolved by service.maps, not built here")
     return Problem(
-        env,
+        map_env(request.map, max_grid_cells=max_grid_cells),
         request.start,
         request.goal,
         robot_radius=request.robot_radius,
@@ -122,7 +163,7 @@ def to_task(
     return Task(
         task_id=task_id or uuid.uuid4().hex,
         algorithm=request.algorithm,
-        problem=to_problem(request),
+        problem=to_problem(request, max_grid_cells=settings.max_grid_cells),
         params=_params(request),
         seed=request.seed,
         time_limit_s=request.time_limit_s or time_cap_s,

@@ -20,6 +20,7 @@ from starlette.responses import Response
 
 from planners.problem import InvalidInput, Status
 from planners.registry import REGISTRY
+from schemas.maps import MAP_KINDS
 
 log = logging.getLogger("service.errors")
 
@@ -136,7 +137,7 @@ def from_status(
 
 
 # -- pydantic validation errors ------------------------------------------------------------
-_TAGS_AFTER = {"map": frozenset({"grid", "polygons"})}
+_TAGS_AFTER = {"map": frozenset(MAP_KINDS) | {"ref"}}
 
 
 def _field_path(loc: Sequence[int | str]) -> list[str]:
@@ -182,6 +183,8 @@ def from_validation_errors(raw: Sequence[Any]) -> ProblemError:
             continue
         elif kind == "literal_error" and path == ["algorithm"]:
             code = "INVALID_PLANNER"
+        elif kind == "map_kind":  # schemas.maps' discriminator: the map's kind is wrong
+            path = [*path, "kind"]
         elif kind == "union_tag_invalid" or kind == "union_tag_not_found":
             discriminator = str(ctx.get("discriminator", "")).strip("'")
             path = [*path, discriminator] if discriminator else path

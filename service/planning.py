@@ -40,7 +40,8 @@ async def read_plan_request(request: Request) -> RequestBase:
     """The request body as a validated plan request, in one pass (pydantic's JSON parser).
 
     Strict JSON: NaN/Infinity, trailing garbage and non-JSON content types are rejected, and so
-    is a compressed body (415); large bodies are validated in a thread so the event loop keeps
+    is a body compressed other than by gzip (415; gzip is inflated by
+    ``service.compression``); large bodies are validated in a thread so the event loop keeps
     serving other requests. ``POST /v1/plan`` and ``POST /v1/jobs`` both parse with it.
     """
     content_type = request.headers.get("content-type", "application/json")
@@ -56,8 +57,9 @@ async def read_plan_request(request: Request) -> RequestBase:
             415,
             "UNSUPPORTED_MEDIA_TYPE",
             "Unsupported media type",
-            f"Content-Encoding {encoding!r} is not supported; send the JSON body uncompressed.",
-            headers={"Accept-Encoding": "identity"},
+            f"Content-Encoding {encoding!r} is not supported; send the JSON body uncompressed "
+            "or with Content-Encoding: gzip.",
+            headers={"Accept-Encoding": "gzip, identity"},
         )
     body = await request.body()
     if not body.strip():

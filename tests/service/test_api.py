@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import gzip
 import json
 import math
 import threading
@@ -554,13 +553,14 @@ def test_bad_job_request(api: Client, body: Any, status: int, code: str, field: 
 
 
 @pytest.mark.parametrize("path", ["/v1/plan", "/v1/jobs"])
-@pytest.mark.parametrize("encoding", ["gzip", "br", "deflate"])
-def test_compressed_bodies_are_unsupported(api: Client, path: str, encoding: str) -> None:
-    body = json.dumps(grid_request()).encode()
-    content = gzip.compress(body) if encoding == "gzip" else body
+@pytest.mark.parametrize("encoding", ["br", "deflate"])
+def test_compressed_bodies_other_than_gzip_are_unsupported(
+    api: Client, path: str, encoding: str
+) -> None:
+    body = json.dumps(grid_request()).encode()  # gzip: tests/service/test_gzip.py
     headers = {"content-type": "application/json", "content-encoding": encoding}
     doc = assert_problem(
-        api.post(path, content=content, headers=headers), 415, "UNSUPPORTED_MEDIA_TYPE"
+        api.post(path, content=body, headers=headers), 415, "UNSUPPORTED_MEDIA_TYPE"
     )
     assert encoding in doc["detail"]
 
