@@ -184,7 +184,11 @@ def from_validation_errors(raw: Sequence[Any]) -> ProblemError:
         elif kind == "literal_error" and path == ["algorithm"]:
             code = "INVALID_PLANNER"
         elif kind == "map_kind":  # schemas.maps' discriminator: the map's kind is wrong
-            path = [*path, "kind"]
+            if isinstance(err.get("input"), dict):
+                path = [*path, "kind"]
+            else:
+                message = 'Input should be a map object (with its "kind") or {"id": ...}.'
+                kind = "model_type"
         elif kind == "union_tag_invalid" or kind == "union_tag_not_found":
             discriminator = str(ctx.get("discriminator", "")).strip("'")
             path = [*path, discriminator] if discriminator else path
