@@ -31,6 +31,9 @@ class PlannerSpec:
     any_angle: bool = False  # paths leave the 8-neighbour lattice (optimum = visibility graph)
     stochastic: bool = False
     reactive: bool = False  # may stop in a local minimum (LOCAL_MINIMUM) instead of searching on
+    # Exhaustive search: its found path or its emptied open set is itself the proof of
+    # (dis)connection, so the runner skips the separate reachability proof before it.
+    complete: bool = False
     join_style: str = "round"  # robot-radius inflation of polygon maps
     warm_params: dict[str, Any] = field(default_factory=dict)  # small run for the pool's warm-up
 
@@ -46,6 +49,7 @@ REGISTRY: dict[str, PlannerSpec] = {
         "Hart, P. E., Nilsson, N. J. and Raphael, B. (1968). A formal basis for the heuristic "
         "determination of minimum cost paths. IEEE Trans. Systems Science and Cybernetics 4(2), "
         "100-107.",
+        complete=True,
     ),
     "dijkstra": PlannerSpec(
         search.plan_dijkstra,
@@ -54,6 +58,7 @@ REGISTRY: dict[str, PlannerSpec] = {
         "Dijkstra's algorithm on the grid: A*'s search loop without a heuristic (same optimum).",
         "Dijkstra, E. W. (1959). A note on two problems in connexion with graphs. Numerische "
         "Mathematik 1, 269-271.",
+        complete=True,
     ),
     "theta_star": PlannerSpec(
         search.plan_theta_star,
@@ -64,6 +69,7 @@ REGISTRY: dict[str, PlannerSpec] = {
         "Nash, A., Daniel, K., Koenig, S. and Felner, A. (2007). Theta*: any-angle path planning "
         "on grids. Proc. AAAI 2007, 1177-1183.",
         any_angle=True,
+        complete=True,
     ),
     "visibility_graph": PlannerSpec(
         visibility.plan,

@@ -243,13 +243,20 @@ def _run_local(
     if status is not None:
         return finish(PlanResult(status))
     native = replace(problem, env=env, robot_radius=0.0)
-    if not reachable(env, native):
-        return finish(PlanResult(Status.NO_VALID_PATH, message="start and goal are not connected"))
+    unconnected = PlanResult(Status.NO_VALID_PATH, message="start and goal are not connected")
+    # A complete search proves (dis)connection itself; the separate proof (a labelling of the
+    # whole free space) would cost up to a third of its time on a 1000x1000 grid.
+    proved_by_search = spec.complete and isinstance(env, GridEnv)
+    if not proved_by_search and not reachable(env, native):
+        return finish(unconnected)
     stop = budget.exhausted()
     if stop is not None:
         return finish(PlanResult(stop))
 
     result = trivial(env, problem) or spec.plan(native, built, rng=rng, budget=budget)
+    if proved_by_search and result.path is None and result.status is not Status.NO_VALID_PATH:
+        if not reachable(env, native):  # cut short (e.g. TIMEOUT) on an unconnected map
+            return finish(unconnected)
 
     if result.path is not None:
         path = np.asarray(result.path, dtype=float)

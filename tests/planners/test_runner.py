@@ -27,8 +27,10 @@ class Recorder:
         return PlanResult(self.status, path=self.path)
 
 
-def register(monkeypatch: pytest.MonkeyPatch, plan: Recorder, kind: str = "grid") -> None:
-    spec = PlannerSpec(plan, NoParams, kind, "test planner", "none")
+def register(
+    monkeypatch: pytest.MonkeyPatch, plan: Recorder, kind: str = "grid", complete: bool = False
+) -> None:
+    spec = PlannerSpec(plan, NoParams, kind, "test planner", "none", complete=complete)
     monkeypatch.setitem(REGISTRY, "fake", spec)
 
 
@@ -61,6 +63,26 @@ def test_unreachable_is_proved_before_planning(monkeypatch: pytest.MonkeyPatch) 
     env = GridEnv.from_rows([".#.", "#..", "..."])
     result = run("fake", Problem(env, (0.5, 2.5), (2.5, 0.5)))
     assert result.status is Status.NO_VALID_PATH and plan.calls == 0
+
+
+def test_a_complete_search_is_its_own_reachability_proof(monkeypatch: pytest.MonkeyPatch) -> None:
+    """No labelling before a complete search; one after it only when it was cut short."""
+    env = GridEnv.from_rows([".#.", "#..", "..."])
+    problem = Problem(env, (0.5, 2.5), (2.5, 0.5))
+    proofs: list[object] = []
+
+    def counting_reachable(*args: Any) -> bool:
+        proofs.append(args)
+        return reachable(*args)
+
+    monkeypatch.setattr("planners.runner.reachable", counting_reachable)
+    register(monkeypatch, Recorder(None, Status.NO_VALID_PATH), complete=True)
+    assert run("fake", problem).status is Status.NO_VALID_PATH and not proofs
+    register(monkeypatch, Recorder(None, Status.TIMEOUT), complete=True)
+    result = run("fake", problem)
+    assert result.status is Status.NO_VALID_PATH and len(proofs) == 1
+    connected = Problem(env, (2.5, 0.5), (0.5, 0.5))
+    assert run("fake", connected).status is Status.TIMEOUT and len(proofs) == 2
 
 
 def test_a_diagonal_pinch_never_connects() -> None:
