@@ -6,13 +6,15 @@ Maps: a 1000x1000 grid with 20 % random obstacles (``numpy.random.default_rng(0)
 and goal (999,999) made free) and the Moving AI maps ``random512-10-0`` and ``maze512-1-0`` with
 the last (longest-bucket) line of their ``.scen`` files. nano-astar runs in its own venv
 (``.bench/astar-venv``, created on first use) in a persistent subprocess; ours runs in this
-process. Rounds alternate between the two so that machine load hits both alike. Timed:
+process. Single runs alternate (ours, theirs, ours through the runner) so that machine load
+hits both alike; the ratios are medians over those adjacent pairs. Timed:
 
 - ``plan``: ``planners.search.plan_astar`` on a prepared problem (the planner function itself,
   including its per-call array set-up) - the figure compared with nano-astar;
 - ``run``: the same through ``planners.runner.run`` (validation, reachability proof, stitching,
   collision check of the result, metrics);
-- ``reach``: the runner's reachability proof alone (``scipy.ndimage.label`` of free space).
+- ``reach``: the reachability proof alone (``scipy.ndimage.label`` of free space); the runner
+  skips it for complete searches such as A* unless the search is cut short.
 """
 
 from __future__ import annotations
@@ -137,7 +139,7 @@ def main() -> None:
             return json.loads(worker.stdout.readline())  # type: ignore[union-attr]
 
         print(f"A*: ours (planners.search, numba) vs {ANCHOR} (C++), 8-connected, octile,")
-        print(f"no corner cutting; median of {args.rounds} x {args.repeats} runs after warm-up.\n")
+        print(f"no corner cutting; medians of {args.rounds} x {args.repeats} runs after warm-up.\n")
         header = (
             f"{'map':<22}{'our cost':>12}{'their cost':>12}{'expanded':>10}{'plan ms':>9}"
             f"{'run ms':>9}{'reach ms':>9}{'nano ms':>9}{'plan/nano':>10}{'run/nano':>9}"
@@ -159,17 +161,20 @@ def main() -> None:
             ours_run: list[float] = []
             ours_reach: list[float] = []
             nano: list[float] = []
-            for _ in range(args.rounds):
-                ours_plan += timings_ms(plan_once, args.repeats, budget=Budget())
-                nano += theirs(i, args.repeats)["times"]  # type: ignore[arg-type]
-                ours_run += timings_ms(run_once, args.repeats, budget=Budget())
-                ours_reach += timings_ms(reach_once, args.repeats)
+            for _ in range(args.rounds * args.repeats):  # one of each in turn: same load
+                ours_plan += timings_ms(plan_once, 1, budget=Budget())
+                nano += theirs(i, 1)["times"]  # type: ignore[arg-type]
+                ours_run += timings_ms(run_once, 1, budget=Budget())
+                ours_reach += timings_ms(reach_once, 1)
             cost = length(result.path)
             their_cost = float(anchor["cost"])  # type: ignore[arg-type]
             p, r, q, n = (float(np.median(x)) for x in (ours_plan, ours_run, ours_reach, nano))
+            # Ratios: median over the adjacent pairs, robust to load that drifts between pairs.
+            plan_ratio = float(np.median(np.array(ours_plan) / np.array(nano)))
+            run_ratio = float(np.median(np.array(ours_run) / np.array(nano)))
             print(
                 f"{name:<22}{cost:>12.5f}{their_cost:>12.5f}{result.expanded:>10}{p:>9.1f}"
-                f"{r:>9.1f}{q:>9.1f}{n:>9.1f}{p / n:>10.2f}{r / n:>9.2f}"
+                f"{r:>9.1f}{q:>9.1f}{n:>9.1f}{plan_ratio:>10.2f}{run_ratio:>9.2f}"
             )
             if abs(cost - their_cost) > 1e-6 * max(1.0, cost):
                 print(f"  COST MISMATCH on {name}: {cost!r} vs {their_cost!r}")

@@ -15,10 +15,11 @@ A. Felner, "Theta*: Any-Angle Path Planning on Grids", AAAI 2007. Not from the s
 
 Strategy: the free cells live in a flat ``uint8`` array padded by one blocked ring, so a move
 is one index offset with no bounds test; the same array holds each cell's search state. Open
-is a 4-ary heap of (f, h, flat index) with lazy deletion (stale entries are skipped when
-popped), grown by the driver when full. The best successor of an expansion that strictly
-precedes every heap entry is the next pop either way, so it is held in one slot instead of
-pushed and popped (on a mostly open grid most expansions continue that way: ~20 % faster).
+is a 4-ary heap of (f, h, flat index), indexed (each open cell's slot in ``pos``) so that a
+shorter way to an open cell decreases its key in place (lazy deletion left ~40 % of the pops
+stale on a 10 % random map); the driver grows it when full. The best new successor of an
+expansion that strictly precedes every heap entry is the next pop either way, so it is held in
+one slot instead of pushed and popped (on open ground most expansions continue that way).
 numba cannot read the clock, so the kernel is resumable: it runs at most ``chunk`` expansions
 per call with all its state in arrays (the held entry goes back into the heap on return), and
 the Python driver checks the budget between calls.
@@ -83,23 +84,31 @@ def _heuristic(kind: int, dr: int, dc: int) -> float:
 
 
 @njit(cache=True, inline="always")
-def _push(
-    heap_key: np.ndarray, heap_node: np.ndarray, size: int, f: float, h: float, node: int
-) -> int:
-    """Sift a new entry up from the end; returns the new size."""
-    i = size
+def _sift_up(
+    heap_key: np.ndarray,
+    heap_node: np.ndarray,
+    pos: np.ndarray,
+    i: int,
+    f: float,
+    h: float,
+    node: int,
+) -> None:
+    """Place ``node`` with key (f, h) at slot ``i`` or above (a push at ``i == size``, or a
+    decrease-key at ``i == pos[node]``)."""
     while i > 0:
         p = (i - 1) // ARITY
         if not _before(f, h, heap_key[p, 0], heap_key[p, 1]):
             break
         heap_key[i, 0] = heap_key[p, 0]
         heap_key[i, 1] = heap_key[p, 1]
-        heap_node[i] = heap_node[p]
+        moved = heap_node[p]
+        heap_node[i] = moved
+        pos[moved] = i
         i = p
     heap_key[i, 0] = f
     heap_key[i, 1] = h
     heap_node[i] = node
-    return size + 1
+    pos[node] = i
 
 
 @njit(cache=True)
@@ -112,6 +121,7 @@ def _expand(
     weight: float,
     g: np.ndarray,  # float64 padded
     parent: np.ndarray,  # int32 padded
+    pos: np.ndarray,  # int32 padded: heap slot of each OPEN cell
     heap_key: np.ndarray,  # float64 (capacity, 2): f, h
     heap_node: np.ndarray,  # int32 (capacity,)
     counters: np.ndarray,  # int64: heap size, expanded
@@ -131,7 +141,8 @@ def _expand(
     done = 0
     code = RUNNING
     side_free = np.zeros(4, dtype=np.bool_)
-    held = -1  # a successor that is strictly the next pop, kept out of the heap
+    held = -1  # a new successor that is strictly the next pop, kept out of the heap
+    best_f = best_h = 0.0
     while done < chunk:
         if size + nmoves + 1 > capacity:  # room for one expansion's pushes and the held one
             code = HEAP_FULL
@@ -166,13 +177,15 @@ def _expand(
                         break
                     heap_key[i, 0] = bf
                     heap_key[i, 1] = bh
-                    heap_node[i] = heap_node[best]
+                    moved = heap_node[best]
+                    heap_node[i] = moved
+                    pos[moved] = i
                     i = best
                 heap_key[i, 0] = lf
                 heap_key[i, 1] = lh
-                heap_node[i] = heap_node[size]
-            if cell[node] == CLOSED:
-                continue  # stale entry (lazy deletion)
+                last = heap_node[size]
+                heap_node[i] = last
+                pos[last] = i
         cell[node] = CLOSED
         expanded += 1
         done += 1
@@ -192,7 +205,6 @@ def _expand(
             up_r = up // width
             up_c = up - up_r * width
             g_up = g[up]
-        best_f = best_h = 0.0
         for k in range(nmoves):
             nb = node + moves[k, 0]
             seen = cell[nb]
@@ -215,23 +227,30 @@ def _expand(
                 continue
             g[nb] = cand
             parent[nb] = via
-            cell[nb] = OPEN
             h = _heuristic(hkind, goal_r - nr, goal_c - nc)
             f = cand + weight * h
+            if seen == OPEN:  # a shorter way to a cell in the heap: decrease its key in place
+                _sift_up(heap_key, heap_node, pos, pos[nb], f, h, nb)
+                continue
+            cell[nb] = OPEN
             if held < 0:
                 held, best_f, best_h = nb, f, h
             elif _before(f, h, best_f, best_h):
-                size = _push(heap_key, heap_node, size, best_f, best_h, held)
+                _sift_up(heap_key, heap_node, pos, size, best_f, best_h, held)
+                size += 1
                 held, best_f, best_h = nb, f, h
             else:
-                size = _push(heap_key, heap_node, size, f, h, nb)
-        # The best successor skips the heap only when it strictly precedes every entry there
-        # (so it is popped next either way); on ties it goes in, to keep the heap's order.
+                _sift_up(heap_key, heap_node, pos, size, f, h, nb)
+                size += 1
+        # The best new successor skips the heap only when it strictly precedes every entry
+        # there (so it is popped next either way); on ties it goes in, to keep the heap's order.
         if held >= 0 and size > 0 and not _before(best_f, best_h, heap_key[0, 0], heap_key[0, 1]):
-            size = _push(heap_key, heap_node, size, best_f, best_h, held)
+            _sift_up(heap_key, heap_node, pos, size, best_f, best_h, held)
+            size += 1
             held = -1
     if held >= 0:
-        size = _push(heap_key, heap_node, size, best_f, best_h, held)
+        _sift_up(heap_key, heap_node, pos, size, best_f, best_h, held)
+        size += 1
     counters[0] = size
     counters[1] = expanded
     return code
@@ -315,15 +334,16 @@ def grid_search(
     conf = np.array([width, t, heuristic, int(theta), max_pinched], dtype=np.int64)
     g = np.empty(n)  # read only where cell is OPEN or CLOSED
     parent = np.empty(n, dtype=np.int32)
+    pos = np.empty(n, dtype=np.int32)  # read only where cell is OPEN
     heap_key = np.empty((heap_capacity, 2))  # grown by doubling when full
     heap_node = np.empty(heap_capacity, dtype=np.int32)
     g[s], parent[s], cell[s] = 0.0, s, OPEN
-    heap_key[0], heap_node[0] = 0.0, s
+    heap_key[0], heap_node[0], pos[s] = 0.0, s, 0
     counters = np.array([1, 0], dtype=np.int64)
     blocked = np.ascontiguousarray(env.blocked, dtype=np.bool_)
     while True:
         code = _expand(
-            cell, blocked, moves, costs, conf, weight, g, parent, heap_key, heap_node,
+            cell, blocked, moves, costs, conf, weight, g, parent, pos, heap_key, heap_node,
             counters, chunk,
         )  # fmt: skip
         expanded = int(counters[1])
