@@ -1,6 +1,6 @@
 """Our A* against nano-astar (PyPI, C++ core, octile heuristic, no corner cutting) on the same maps.
 
-    python benchmarks/astar.py [--repeats 15] [--rounds 3]
+    python benchmarks/astar.py [--repeats 5] [--rounds 3] [--clock cpu|wall]
 
 Maps: a 1000x1000 grid with 20 % random obstacles (``numpy.random.default_rng(0)``, start (0,0)
 and goal (999,999) made free) and the Moving AI maps ``random512-10-0`` and ``maze512-1-0`` with
@@ -47,6 +47,7 @@ ANCHOR = "nano-astar==0.1.2"
 # The anchor's side: reads "<index> <repeats>" lines, answers one JSON line each.
 WORKER = r"""
 import json, sys, time
+clock = getattr(time, sys.argv[3])
 import numpy as np
 from nano_astar import astar
 grids = [np.ascontiguousarray(np.load(p)) for p in sys.argv[1].split(",")]
@@ -56,9 +57,9 @@ for line in sys.stdin:
     (s, g) = ends[i]
     times = []
     for _ in range(reps):
-        t = time.perf_counter()
+        t = clock()
         out = astar(grids[i], tuple(s), tuple(g), heuristic="octile", diagonal=True)
-        times.append((time.perf_counter() - t) * 1000.0)
+        times.append((clock() - t) * 1000.0)
     path, cost = out
     print(json.dumps({"cost": cost, "cells": len(path), "times": times}), flush=True)
 """
@@ -102,12 +103,17 @@ def ensure_venv() -> Path:
     return python
 
 
-def timings_ms(fn: Callable[..., object], repeats: int, **kw: object) -> list[float]:
+CLOCKS = {"cpu": "thread_time", "wall": "perf_counter"}
+
+
+def timings_ms(
+    fn: Callable[..., object], repeats: int, clock: Callable[[], float], **kw: object
+) -> list[float]:
     times = []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t = clock()
         fn(**kw)
-        times.append((time.perf_counter() - t) * 1000.0)
+        times.append((clock() - t) * 1000.0)
     return times
 
 
@@ -115,7 +121,15 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5, help="timed runs per round")
     parser.add_argument("--rounds", type=int, default=3, help="alternating rounds")
+    parser.add_argument(
+        "--clock",
+        choices=sorted(CLOCKS),
+        default="cpu",
+        help="cpu: the thread's CPU time (both sides; robust on a shared machine); wall: elapsed",
+    )
     args = parser.parse_args()
+    clock_name = CLOCKS[args.clock]
+    clock = getattr(time, clock_name)
 
     python = ensure_venv()
     cases = maps()
@@ -126,7 +140,7 @@ def main() -> None:
             np.save(files[-1], blocked.astype(np.uint8))
         ends = json.dumps([[list(c[2]), list(c[3])] for c in cases])
         worker = subprocess.Popen(
-            [str(python), "-c", WORKER, ",".join(files), ends],
+            [str(python), "-c", WORKER, ",".join(files), ends, clock_name],
             stdin=subprocess.PIPE,
             stdout=subprocess.PIPE,
             text=True,
@@ -139,7 +153,8 @@ def main() -> None:
             return json.loads(worker.stdout.readline())  # type: ignore[union-attr]
 
         print(f"A*: ours (planners.search, numba) vs {ANCHOR} (C++), 8-connected, octile,")
-        print(f"no corner cutting; medians of {args.rounds} x {args.repeats} runs after warm-up.\n")
+        print(f"no corner cutting; medians of {args.rounds} x {args.repeats} runs after warm-up,")
+        print(f"{args.clock} time (time.{clock_name}) on both sides.\n")
         header = (
             f"{'map':<22}{'our cost':>12}{'their cost':>12}{'expanded':>10}{'plan ms':>9}"
             f"{'run ms':>9}{'reach ms':>9}{'nano ms':>9}{'plan/nano':>10}{'run/nano':>9}"
@@ -162,10 +177,10 @@ def main() -> None:
             ours_reach: list[float] = []
             nano: list[float] = []
             for _ in range(args.rounds * args.repeats):  # one of each in turn: same load
-                ours_plan += timings_ms(plan_once, 1, budget=Budget())
+                ours_plan += timings_ms(plan_once, 1, clock, budget=Budget())
                 nano += theirs(i, 1)["times"]  # type: ignore[arg-type]
-                ours_run += timings_ms(run_once, 1, budget=Budget())
-                ours_reach += timings_ms(reach_once, 1)
+                ours_run += timings_ms(run_once, 1, clock, budget=Budget())
+                ours_reach += timings_ms(reach_once, 1, clock)
             cost = length(result.path)
             their_cost = float(anchor["cost"])  # type: ignore[arg-type]
             p, r, q, n = (float(np.median(x)) for x in (ours_plan, ours_run, ours_reach, nano))
