@@ -575,6 +575,17 @@ JOB_PROBLEMS: dict[str, tuple[int, str]] = {
 }
 
 
+def open_store(settings: Settings) -> JobStore:
+    """The job store the settings choose (``PLANNER_STORE``); not opened yet."""
+    if settings.store == "postgres":
+        if not settings.postgres_url:
+            raise ValueError("PLANNER_STORE=postgres needs PLANNER_POSTGRES_URL")
+        from service.store.postgres import PostgresJobStore  # psycopg only when used
+
+        return PostgresJobStore(settings.postgres_url)
+    return SqliteJobStore(settings.db)
+
+
 async def start_jobs(app: FastAPI, stack: contextlib.AsyncExitStack) -> JobManager:
     """Lifespan step (after the backend started): open the store, start the manager, recover.
 
@@ -582,7 +593,7 @@ async def start_jobs(app: FastAPI, stack: contextlib.AsyncExitStack) -> JobManag
     closes through ``stack`` before the backend does.
     """
     settings: Settings = app.state.settings
-    store = SqliteJobStore(settings.db)
+    store = open_store(settings)
     await store.open()
     stack.push_async_callback(store.close)
     manager = JobManager(

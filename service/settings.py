@@ -68,3 +68,11 @@ class Settings(BaseSettings):
     )
     job_ttl_s: float = Field(default=3600.0, gt=0, description="Seconds a finished job is kept.")
     db: str = Field(default="./data/jobs.sqlite3", description="SQLite job store file.")
+    store: Literal["sqlite", "postgres"] = Field(
+        default="sqlite",
+        description="Job store: the embedded SQLite file, or PostgreSQL shared by API replicas.",
+    )
+    postgres_url: str | None = Field(
+        default=None,
+        description="libpq URL of the PostgreSQL job store (PLANNER_STORE=postgres).",
+    )

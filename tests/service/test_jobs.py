@@ -1,4 +1,5 @@
-"""Jobs through the real app, its real process pool (2 workers) and a real SQLite file.
+"""Jobs through the real app, its real process pool (2 workers) and a real store: every test
+runs on a SQLite file and on a throwaway PostgreSQL database.
 
 One server for the module; tests that need another limit (queue length, TTL) change the live
 manager's attribute for their duration and restore it.
@@ -19,6 +20,7 @@ import pytest
 
 from planners.registry import REGISTRY
 from service.jobs import JobManager
+from tests.conftest import new_database
 from tests.service.conftest import LiveServer, make_settings
 from tests.service.maps import GRID_GOAL, GRID_START, grid_request, polygon_request
 
@@ -46,11 +48,17 @@ def long_request(time_limit_s: float, **fields: Any) -> dict[str, Any]:
     return body
 
 
-@pytest.fixture(scope="module")
-def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
+@pytest.fixture(scope="module", params=["sqlite", "postgres"])
+def server(
+    request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
+) -> Iterator[LiveServer]:
     db = tmp_path_factory.mktemp("jobs") / "jobs.sqlite3"
+    store: dict[str, Any] = {"db": str(db)}
+    if request.param == "postgres":
+        cluster = request.getfixturevalue("postgres_cluster")
+        store = {"store": "postgres", "postgres_url": new_database(cluster)}
     settings = make_settings(
-        db=str(db),
+        **store,
         max_queue=256,
         max_job_time_s=60.0,
         max_ants_x_iterations=1_000_000,

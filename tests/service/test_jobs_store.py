@@ -1,4 +1,5 @@
-"""The SQLite job store on its own: a real file, reopened between steps."""
+"""The job store contract, run against every store: SQLite (a real file) and PostgreSQL (a
+throwaway cluster started by the suite), each reopened between steps."""
 
 from __future__ import annotations
 
@@ -9,14 +10,32 @@ from collections.abc import Awaitable, Callable
 from pathlib import Path
 from typing import Any, TypeVar
 
-from service.store import JobRecord, JobState, SqliteJobStore
+import pytest
+
+from service.store import JobRecord, JobState, JobStore, SqliteJobStore
 
 T = TypeVar("T")
+Location = Path | str  # a SQLite file or a PostgreSQL URL
 
 
-def run(db: Path, scenario: Callable[[SqliteJobStore], Awaitable[T]]) -> T:
+@pytest.fixture(params=["sqlite", "postgres"])
+def where(request: pytest.FixtureRequest, tmp_path: Path) -> Location:
+    if request.param == "postgres":
+        return str(request.getfixturevalue("postgres_url"))
+    return tmp_path / "jobs.sqlite3"
+
+
+def open_store(location: Location) -> JobStore:
+    if isinstance(location, Path):
+        return SqliteJobStore(location)
+    from service.store.postgres import PostgresJobStore
+
+    return PostgresJobStore(location)
+
+
+def run(db: Location, scenario: Callable[[Any], Awaitable[T]]) -> T:
     async def main() -> T:
-        store = SqliteJobStore(db)
+        store = open_store(db)
         await store.open()
         try:
             return await scenario(store)
@@ -40,21 +59,21 @@ def test_jobs_are_durable_in_a_wal_file(tmp_path: Path) -> None:
         assert conn.execute("PRAGMA journal_mode").fetchone() == ("wal",)
 
 
-def test_idempotency_key_is_claimed_once_even_concurrently(tmp_path: Path) -> None:
-    async def scenario(store: SqliteJobStore) -> list[tuple[str, bool]]:
+def test_idempotency_key_is_claimed_once_even_concurrently(where: Location) -> None:
+    async def scenario(store: JobStore) -> list[tuple[str, bool]]:
         made = await asyncio.gather(*(store.create(job(f"j{i}", "k")) for i in range(10)))
         return [(record.id, created) for record, created in made]
 
-    made = run(tmp_path / "jobs.sqlite3", scenario)
+    made = run(where, scenario)
     assert sum(created for _, created in made) == 1
     assert len({job_id for job_id, _ in made}) == 1
 
 
-def test_expired_jobs_are_gone_and_give_their_key_up(tmp_path: Path) -> None:
-    db = tmp_path / "jobs.sqlite3"
+def test_expired_jobs_are_gone_and_give_their_key_up(where: Location) -> None:
+    db = where
     past = time.time() - 1
 
-    async def scenario(store: SqliteJobStore) -> None:
+    async def scenario(store: JobStore) -> None:
         old = job("old", "k", state=JobState.SUCCEEDED, finished_at=past - 1, expires_at=past)
         await store.create(old)
         await store.create(job("live", state=JobState.SUCCEEDED, expires_at=time.time() + 60))
@@ -70,8 +89,8 @@ def test_expired_jobs_are_gone_and_give_their_key_up(tmp_path: Path) -> None:
     run(db, scenario)
 
 
-def test_pages_are_newest_first_with_a_cursor_and_a_state_filter(tmp_path: Path) -> None:
-    async def scenario(store: SqliteJobStore) -> None:
+def test_pages_are_newest_first_with_a_cursor_and_a_state_filter(where: Location) -> None:
+    async def scenario(store: JobStore) -> None:
         for i in range(7):
             await store.create(job(f"j{i}", state=JobState.FAILED if i % 2 else JobState.QUEUED))
         first = await store.page(limit=3)
@@ -84,13 +103,13 @@ def test_pages_are_newest_first_with_a_cursor_and_a_state_filter(tmp_path: Path)
         failed = await store.page(limit=10, state=JobState.FAILED)
         assert [r.id for r in failed.items] == ["j5", "j3", "j1"]
 
-    run(tmp_path / "jobs.sqlite3", scenario)
+    run(where, scenario)
 
 
-def test_recover_requeues_running_jobs_counting_the_lost_run(tmp_path: Path) -> None:
-    db = tmp_path / "jobs.sqlite3"
+def test_recover_requeues_running_jobs_counting_the_lost_run(where: Location) -> None:
+    db = where
 
-    async def setup(store: SqliteJobStore) -> None:
+    async def setup(store: JobStore) -> None:
         await store.create(job("queued"))
         await store.create(job("running", state=JobState.RUNNING, attempts=1))
         await store.create(job("done", state=JobState.SUCCEEDED))
@@ -105,11 +124,11 @@ def test_recover_requeues_running_jobs_counting_the_lost_run(tmp_path: Path) -> 
     assert done is not None and done.state is JobState.SUCCEEDED
 
 
-def test_update_and_delete_report_missing_jobs(tmp_path: Path) -> None:
-    async def scenario(store: SqliteJobStore) -> None:
+def test_update_and_delete_report_missing_jobs(where: Location) -> None:
+    async def scenario(store: JobStore) -> None:
         assert not await store.update(job("ghost"))
         await store.create(job("a"))
         assert await store.delete("a") and not await store.delete("a")
         assert await store.ping()
 
-    run(tmp_path / "jobs.sqlite3", scenario)
+    run(where, scenario)

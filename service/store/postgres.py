@@ -1,0 +1,272 @@
+"""PostgreSQL job store (psycopg 3): the store for several API replicas sharing one database.
+
+Same contract as the SQLite store (``service/store/base.py``): atomic idempotency-key claims
+(a UNIQUE column, so two replicas racing with one key make one job), newest-first paging by a
+store-assigned sequence, recovery of interrupted runs in one transaction. Schema changes are
+numbered migrations applied at ``open()`` under an advisory lock, so replicas starting together
+apply each once. Every call is one short transaction on a small async connection pool; the
+event loop never blocks on the database.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Sequence
+from typing import Any
+
+import psycopg
+from psycopg.rows import TupleRow
+from psycopg.types.json import Jsonb
+from psycopg_pool import AsyncConnectionPool
+
+from service.store.base import TERMINAL, JobRecord, JobState, JobStore, Page
+
+# Migrations, in order; each runs once per database (``schema_migrations`` remembers).
+MIGRATIONS: Sequence[str] = (
+    """
+    CREATE TABLE jobs (
+        seq BIGSERIAL PRIMARY KEY,
+        id TEXT NOT NULL UNIQUE,
+        algorithm TEXT NOT NULL,
+        request JSONB NOT NULL,
+        request_hash TEXT NOT NULL,
+        idempotency_key TEXT UNIQUE,
+        state TEXT NOT NULL,
+        created_at DOUBLE PRECISION NOT NULL,
+        started_at DOUBLE PRECISION,
+        finished_at DOUBLE PRECISION,
+        expires_at DOUBLE PRECISION,
+        attempts INTEGER NOT NULL DEFAULT 0,
+        worker_deaths INTEGER NOT NULL DEFAULT 0,
+        cancel_requested BOOLEAN NOT NULL DEFAULT FALSE,
+        progress JSONB,
+        result JSONB,
+        error JSONB
+    );
+    CREATE INDEX jobs_unfinished ON jobs (state) WHERE state IN ('queued', 'running');
+    CREATE INDEX jobs_expiry ON jobs (expires_at) WHERE expires_at IS NOT NULL;
+    """,
+)
+_MIGRATION_LOCK = 0x706C616E  # advisory lock id ("plan")
+
+_COLUMNS = (
+    "seq, id, algorithm, request, request_hash, idempotency_key, state, created_at, started_at, "
+    "finished_at, expires_at, attempts, worker_deaths, cancel_requested, progress, result, error"
+)
+_LIVE = "(expires_at IS NULL OR expires_at > %s)"
+
+
+def _json(value: dict[str, Any] | None) -> Jsonb | None:
+    return None if value is None else Jsonb(value)
+
+
+def _record(row: TupleRow) -> JobRecord:
+    return JobRecord(
+        seq=int(row[0]),
+        id=row[1],
+        algorithm=row[2],
+        request=row[3],
+        request_hash=row[4],
+        idempotency_key=row[5],
+        state=JobState(row[6]),
+        created_at=row[7],
+        started_at=row[8],
+        finished_at=row[9],
+        expires_at=row[10],
+        attempts=row[11],
+        worker_deaths=row[12],
+        cancel_requested=bool(row[13]),
+        progress=row[14],
+        result=row[15],
+        error=row[16],
+    )
+
+
+class PostgresJobStore(JobStore):
+    def __init__(self, url: str, *, min_size: int = 1, max_size: int = 4) -> None:
+        self.url = url
+        self._pool: AsyncConnectionPool | None = None
+        self._sizes = (min_size, max_size)
+
+    @property
+    def pool(self) -> AsyncConnectionPool:
+        if self._pool is None:
+            raise RuntimeError("job store is not open")
+        return self._pool
+
+    async def open(self) -> None:
+        pool = AsyncConnectionPool(
+            self.url,
+            min_size=self._sizes[0],
+            max_size=self._sizes[1],
+            open=False,
+            kwargs={"autocommit": True},
+        )
+        await pool.open(wait=True, timeout=30)
+        self._pool = pool
+        await self.migrate()
+
+    async def migrate(self) -> int:
+        """Apply the migrations this database lacks; returns the schema version."""
+        async with self.pool.connection() as conn, conn.transaction():
+            await conn.execute("SELECT pg_advisory_xact_lock(%s)", (_MIGRATION_LOCK,))
+            await conn.execute(
+                "CREATE TABLE IF NOT EXISTS schema_migrations ("
+                "version INTEGER PRIMARY KEY, applied_at DOUBLE PRECISION NOT NULL)"
+            )
+            cur = await conn.execute("SELECT COALESCE(MAX(version), 0) FROM schema_migrations")
+            row = await cur.fetchone()
+            version = int(row[0]) if row else 0
+            for number, sql in enumerate(MIGRATIONS[version:], start=version + 1):
+                await conn.execute(sql)
+                await conn.execute(
+                    "INSERT INTO schema_migrations (version, applied_at) VALUES (%s, %s)",
+                    (number, time.time()),
+                )
+            return len(MIGRATIONS)
+
+    async def close(self) -> None:
+        if self._pool is not None:
+            pool, self._pool = self._pool, None
+            await pool.close()
+
+    # -- operations -----------------------------------------------------------------------
+
+    async def ping(self) -> bool:
+        try:
+            async with self.pool.connection(timeout=2) as conn:
+                cur = await conn.execute("SELECT 1")
+                return await cur.fetchone() == (1,)
+        except (psycopg.Error, RuntimeError, TimeoutError):
+            return False
+
+    async def create(self, job: JobRecord) -> tuple[JobRecord, bool]:
+        now = time.time()
+        values = (
+            job.id,
+            job.algorithm,
+            Jsonb(job.request),
+            job.request_hash,
+            job.idempotency_key,
+            job.state.value,
+            job.created_at,
+            job.started_at,
+            job.finished_at,
+            job.expires_at,
+            job.attempts,
+            job.worker_deaths,
+            job.cancel_requested,
+            _json(job.progress),
+            _json(job.result),
+            _json(job.error),
+        )
+        async with self.pool.connection() as conn, conn.transaction():
+            if job.idempotency_key is not None:  # an expired holder gives its key up
+                await conn.execute(
+                    "DELETE FROM jobs WHERE idempotency_key = %s AND expires_at <= %s",
+                    (job.idempotency_key, now),
+                )
+            # ON CONFLICT on the key only: an id collision still raises (never drop a job).
+            cur = await conn.execute(
+                f"INSERT INTO jobs ({_COLUMNS.removeprefix('seq, ')}) VALUES "
+                "(%s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s) "
+                "ON CONFLICT (idempotency_key) DO NOTHING RETURNING seq",
+                values,
+            )
+            row = await cur.fetchone()
+            if row is not None:
+                job.seq = int(row[0])
+                return job, True
+            cur = await conn.execute(
+                f"SELECT {_COLUMNS} FROM jobs WHERE idempotency_key = %s",
+                (job.idempotency_key,),
+            )
+            held = await cur.fetchone()
+        if held is None:  # the holder expired and was purged between the two statements
+            return await self.create(job)
+        return _record(held), False
+
+    async def get(self, job_id: str) -> JobRecord | None:
+        return await self._live_one("id", job_id)
+
+    async def by_idempotency_key(self, key: str) -> JobRecord | None:
+        return await self._live_one("idempotency_key", key)
+
+    async def _live_one(self, column: str, value: str) -> JobRecord | None:
+        """The unexpired job whose ``column`` (a fixed name, never user input) is ``value``."""
+        async with self.pool.connection() as conn:
+            cur = await conn.execute(
+                f"SELECT {_COLUMNS} FROM jobs WHERE {column} = %s AND {_LIVE}",
+                (value, time.time()),
+            )
+            row = await cur.fetchone()
+        return None if row is None else _record(row)
+
+    async def update(self, job: JobRecord) -> bool:
+        async with self.pool.connection() as conn:
+            cur = await conn.execute(
+                "UPDATE jobs SET state = %s, started_at = %s, finished_at = %s, "
+                "expires_at = %s, attempts = %s, worker_deaths = %s, cancel_requested = %s, "
+                "progress = %s, result = %s, error = %s WHERE id = %s",
+                (
+                    job.state.value,
+                    job.started_at,
+                    job.finished_at,
+                    job.expires_at,
+                    job.attempts,
+                    job.worker_deaths,
+                    job.cancel_requested,
+                    _json(job.progress),
+                    _json(job.result),
+                    _json(job.error),
+                    job.id,
+                ),
+            )
+            return cur.rowcount == 1
+
+    async def delete(self, job_id: str) -> bool:
+        async with self.pool.connection() as conn:
+            cur = await conn.execute("DELETE FROM jobs WHERE id = %s", (job_id,))
+            return cur.rowcount == 1
+
+    async def page(
+        self, *, limit: int, cursor: str | None = None, state: JobState | None = None
+    ) -> Page:
+        clauses: list[str] = [_LIVE]
+        args: list[Any] = [time.time()]
+        if cursor is not None:
+            clauses.append("seq < %s")
+            args.append(int(cursor))
+        if state is not None:
+            clauses.append("state = %s")
+            args.append(state.value)
+        async with self.pool.connection() as conn:
+            cur = await conn.execute(
+                f"SELECT {_COLUMNS} FROM jobs WHERE {' AND '.join(clauses)} "
+                "ORDER BY seq DESC LIMIT %s",
+                (*args, limit + 1),
+            )
+            rows = await cur.fetchall()
+        items = [_record(r) for r in rows[:limit]]
+        more = len(rows) > limit
+        return Page(items, str(items[-1].seq) if more and items else None)
+
+    async def recover(self) -> list[JobRecord]:
+        async with self.pool.connection() as conn, conn.transaction():
+            await conn.execute(
+                "UPDATE jobs SET state = 'queued', worker_deaths = worker_deaths + 1 "
+                "WHERE state = 'running'"
+            )
+            cur = await conn.execute(
+                f"SELECT {_COLUMNS} FROM jobs WHERE state = 'queued' ORDER BY seq"
+            )
+            rows = await cur.fetchall()
+        return [_record(r) for r in rows]
+
+    async def purge_expired(self, now: float) -> int:
+        finished = [s.value for s in sorted(TERMINAL)]
+        async with self.pool.connection() as conn:
+            cur = await conn.execute(
+                "DELETE FROM jobs WHERE expires_at <= %s AND state = ANY(%s)", (now, finished)
+            )
+            return cur.rowcount
