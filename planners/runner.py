@@ -18,6 +18,7 @@ from shapely.geometry import Point
 from planners import metrics
 from planners.convert import grid_to_polygons, rasterise
 from planners.grid import GridEnv
+from planners.mapf import runner as mapf_runner
 from planners.params import as_dict, build_params
 from planners.polygons import PolygonEnv
 from planners.problem import Budget, InvalidInput, PlanResult, Problem, Status
@@ -308,3 +309,4 @@ def warm_up() -> None:
             problem = Problem(env, (0.5, 0.5), (3.5, 3.5), raster_resolution=0.5)
             params = dict(REGISTRY[name].warm_params)
             run(name, problem, params, seed=0, budget=Budget(30.0))
+    mapf_runner.warm_up()

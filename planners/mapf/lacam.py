@@ -1,0 +1,237 @@
+"""LaCAM: lazy constraints addition search for MAPF (Okumura 2023, AAAI), with LaCAM*'s
+anytime refinement (Okumura 2023, IJCAI; "Engineering LaCAM*", AAMAS 2024).
+
+The high level is a depth-first search over *configurations* (every agent's vertex at one time
+step). A configuration is not expanded into all its successors – there are up to 5^N – but
+lazily: each high-level node keeps a queue of low-level *constraint* nodes ("agent i goes to v"
+for the first k agents in the node's priority order, a breadth-first tree), and every visit
+pops one constraint set and asks PIBT (``planners.mapf.pibt.configure``) for one successor that
+satisfies it. Because the constraint tree eventually enumerates every successor, the search is
+complete: when its open stack runs dry without reaching the goal configuration, the instance
+has no solution (``NO_VALID_PATH``, proved).
+
+LaCAM* keeps searching after the first solution (for ``refine_s`` seconds, within the time
+limit): nodes whose f = g + h cannot beat the best goal are pruned, a successor that is already
+known is connected to its predecessor and the cheaper g values are propagated through the
+known graph (Dijkstra on the explored configurations), and with a small probability the search
+restarts from the initial configuration. Edge costs: ``sum_of_costs`` counts the agents not
+resting at their goal across the step, ``makespan`` counts 1 per step; h is the sum (or max) of
+the agents' distances. The returned costs are always recomputed from the paths.
+
+Repairs: none of the papers' rules are changed; "disappear" agents are forced out of the map on
+arrival (one low-level choice, -1), which the papers do not cover.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from planners.mapf.instance import (
+    GoalBehavior,
+    Graph,
+    MapfProblem,
+    MapfResult,
+    Objective,
+    paths_from_configs,
+)
+from planners.mapf.pibt import Workspace, configure, initial_priority, update_priorities
+from planners.params import param
+from planners.problem import Budget, Status
+
+RESTART_RATE = 0.001  # LaCAM*: chance of re-inserting the initial node instead of a known one
+CHECK_EVERY = 16  # high-level iterations between budget checks
+
+
+@dataclass(frozen=True)
+class LacamParams:
+    refine_s: float = param(
+        1.0,
+        doc="Seconds of LaCAM*'s anytime refinement after the first solution (within "
+        "time_limit_s); 0 returns the first solution.",
+        ge=0.0,
+        le=86_400.0,
+    )
+    swap: bool = param(True, doc="LaCAM2's swap operation in the PIBT configuration generator.")
+
+
+@dataclass(eq=False)
+class _Node:
+    config: np.ndarray
+    parent: _Node | None
+    g: int
+    h: int
+    priority: np.ndarray
+    order: np.ndarray
+    neighbours: set[_Node] = field(default_factory=set)
+    tree: deque[tuple[np.ndarray, np.ndarray]] = field(default_factory=deque)
+
+    @property
+    def f(self) -> int:
+        return self.g + self.h
+
+
+class _Costs:
+    """Edge cost and heuristic of the objective."""
+
+    def __init__(self, dist: np.ndarray, goals: np.ndarray, problem: MapfProblem) -> None:
+        self.dist = dist
+        self.goals = goals
+        self.rows = np.arange(goals.shape[0])
+        self.makespan = problem.objective is Objective.MAKESPAN
+        self.disappear = problem.goal_behavior is GoalBehavior.DISAPPEAR
+
+    def edge(self, a: np.ndarray, b: np.ndarray) -> int:
+        if self.disappear:
+            moving = (a >= 0) & (a != self.goals)
+        else:
+            moving = (a != self.goals) | (b != self.goals)
+        if self.makespan:
+            return int(moving.any())
+        return int(np.count_nonzero(moving))
+
+    def h(self, config: np.ndarray) -> int:
+        d = self.dist[self.rows, np.maximum(config, 0)]
+        d = np.where(config >= 0, d, 0)
+        return int(d.max()) if self.makespan else int(d.sum())
+
+    def is_goal(self, config: np.ndarray) -> bool:
+        return bool(((config == self.goals) | (config < 0)).all())
+
+
+def plan(
+    problem: MapfProblem,
+    graph: Graph,
+    dist: np.ndarray,
+    starts: np.ndarray,
+    goals: np.ndarray,
+    params: LacamParams,
+    *,
+    rng: np.random.Generator,
+    budget: Budget,
+) -> tuple[MapfResult, list[np.ndarray] | None]:
+    """LaCAM (and LaCAM* refinement); the result and the per-agent vertex paths."""
+    n = starts.shape[0]
+    costs = _Costs(dist, goals, problem)
+    disappear = costs.disappear
+    work = Workspace(graph, n)
+    nb, degree = graph.neighbours, graph.degree
+    empty = np.empty(0, dtype=np.int32)
+
+    def new_node(config: np.ndarray, parent: _Node | None, g: int) -> _Node:
+        if parent is None:
+            priority = initial_priority(dist, np.maximum(config, 0), graph.size)
+        else:
+            priority = parent.priority.copy()
+            update_priorities(priority, config, goals)
+        order = np.argsort(-priority, kind="stable").astype(np.int32)
+        node = _Node(config, parent, g, costs.h(config), priority, order)
+        node.tree.append((empty, empty))
+        if parent is not None:
+            parent.neighbours.add(node)
+        return node
+
+    root = new_node(starts.astype(np.int32), None, 0)
+    explored: dict[bytes, _Node] = {root.config.tobytes(): root}
+    open_: deque[_Node] = deque([root])
+    goal: _Node | None = None
+    found_at = 0.0
+    nxt = np.empty(n, dtype=np.int32)
+    iterations = 0
+    stop: Status | None = None
+    refine_deadline = float("inf")
+    while open_:
+        iterations += 1
+        if iterations % CHECK_EVERY == 0:
+            stop = budget.exhausted()
+            if stop is not None:
+                break
+            if goal is not None and budget.elapsed_ms() / 1000.0 >= refine_deadline:
+                break
+            if iterations % (CHECK_EVERY * 8) == 0:
+                budget.report(iterations, None if goal is None else float(goal.g))
+        node = open_[0]
+        if not node.tree:
+            open_.popleft()
+            continue
+        if goal is not None and node.f >= goal.f:
+            open_.popleft()
+            continue
+        if goal is None and costs.is_goal(node.config):
+            goal = node
+            found_at = budget.elapsed_ms()
+            refine_deadline = found_at / 1000.0 + params.refine_s
+            if params.refine_s <= 0:
+                break
+            continue
+        who, where = node.tree.popleft()
+        depth = who.shape[0]
+        if depth < n:  # grow the constraint tree by the next agent in priority order
+            i = int(node.order[depth])
+            v = int(node.config[i])
+            if v < 0 or (disappear and v == goals[i]):
+                choices = np.array([-1], dtype=np.int32)
+            else:
+                choices = np.append(nb[v, : degree[v]], v).astype(np.int32)
+                rng.shuffle(choices)
+            who_child = np.append(who, np.int32(i)).astype(np.int32)
+            for c in choices:
+                node.tree.append((who_child, np.append(where, c).astype(np.int32)))
+        ok = configure(
+            nb, degree, dist, goals, node.config, nxt, work.occ_now, work.occ_next, node.order,
+            who, where, work.cand, params.swap, disappear, work.stack,
+        )  # fmt: skip
+        if not ok:
+            continue
+        config = nxt.copy()
+        key = config.tobytes()
+        known = explored.get(key)
+        if known is not None:
+            _rewrite(node, known, goal, open_, costs)
+            again = known if rng.random() >= RESTART_RATE else root
+            if goal is None or again.f < goal.f:
+                open_.appendleft(again)
+        else:
+            child = new_node(config, node, node.g + costs.edge(node.config, config))
+            explored[key] = child
+            if goal is None or child.f < goal.f:
+                open_.appendleft(child)
+    result = MapfResult(Status.SOLVED, iterations=iterations, expanded=len(explored))
+    if goal is None:
+        if stop is not None:
+            result.status = stop
+        elif not open_:
+            result.status = Status.NO_VALID_PATH
+            result.message = "LaCAM explored every reachable configuration: no solution exists"
+        else:
+            result.status = Status.TIMEOUT
+        return result, None
+    result.first_solution_ms = found_at
+    if stop is not None:
+        result.warnings.append(f"refinement stopped early ({stop.value})")
+    configs = []
+    at: _Node | None = goal
+    while at is not None:
+        configs.append(at.config)
+        at = at.parent
+    return result, paths_from_configs(np.array(configs[::-1], dtype=np.int32), goals, disappear)
+
+
+def _rewrite(
+    start: _Node, known: _Node, goal: _Node | None, open_: deque[_Node], costs: _Costs
+) -> None:
+    """LaCAM*: connect ``start`` → ``known`` and propagate cheaper g values (Dijkstra)."""
+    start.neighbours.add(known)
+    queue = deque([start])
+    while queue:
+        a = queue.popleft()
+        for b in a.neighbours:
+            g = a.g + costs.edge(a.config, b.config)
+            if g < b.g:
+                b.g = g
+                b.parent = a
+                queue.append(b)
+                if goal is not None and b.f < goal.f:
+                    open_.appendleft(b)
