@@ -35,6 +35,17 @@ DESCRIPTION = (
 )
 
 
+def make_backend(settings: Settings) -> Any:
+    """The planning backend the settings choose (``PLANNER_BACKEND``); not started yet."""
+    if settings.backend == "dask":
+        from service.backends.dask import DaskBackend  # distributed only when used
+
+        return DaskBackend(
+            settings.workers, scheduler=settings.dask_scheduler, warm=settings.warm_up
+        )
+    return LocalBackend(settings.workers, start_method=settings.start_method, warm=settings.warm_up)
+
+
 def create_app(settings: Settings | None = None) -> FastAPI:
     """Build the app; ``settings`` default to the ``PLANNER_*`` environment."""
     settings = settings or Settings()
@@ -42,9 +53,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @contextlib.asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         async with contextlib.AsyncExitStack() as stack:
-            backend = LocalBackend(
-                settings.workers, start_method=settings.start_method, warm=settings.warm_up
-            )
+            backend = make_backend(settings)
             stack.push_async_callback(backend.close)
             await backend.start()
             app.state.backend = backend

@@ -38,6 +38,15 @@ class Settings(BaseSettings):
         default="forkserver", description="multiprocessing start method of the pool."
     )
     warm_up: bool = Field(default=True, description="Warm numba in every worker before serving.")
+    backend: Literal["local", "dask"] = Field(
+        default="local",
+        description="Where planning runs: the local process pool, or a Dask cluster.",
+    )
+    dask_scheduler: str | None = Field(
+        default=None,
+        description="Dask scheduler address (tcp://host:port); unset: an in-process "
+        "LocalCluster of `workers` processes (PLANNER_BACKEND=dask).",
+    )
 
     # -- request limits -----------------------------------------------------------------
     max_body_bytes: int = Field(

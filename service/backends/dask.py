@@ -1,0 +1,196 @@
+"""``DaskBackend``: planning on a Dask cluster (``PLANNER_BACKEND=dask``).
+
+Same contract as ``LocalBackend`` (the job manager and ``POST /v1/plan`` cannot tell them apart):
+
+- Cluster: with no scheduler address an in-process ``distributed.LocalCluster`` (one process per
+  worker, one thread each, nannies restart dead workers); with ``PLANNER_DASK_SCHEDULER`` the
+  client connects to that scheduler and its workers (started with ``python -m
+  service.dask_worker``, see the README).
+- Warm-up: the ``WarmUp`` worker plugin compiles every numba kernel on every worker, including
+  workers that join or restart later.
+- Progress: workers ``log_event`` batches on one topic; the client's topic handler runs on the
+  event loop and calls each task's listener once per iteration.
+- Cancel: a ``distributed.Event`` per submission (polled by the worker's budget).
+- Hard cap: ``reap`` sets the event, waits the grace period, then restarts the worker still
+  processing the task (``Client.restart_workers``); the task fails as lost.
+- Crash triage: the scheduler runs with ``allowed-failures = 0``, so a task whose worker dies
+  fails at once with ``KilledWorker`` → ``WorkerLost(suspect=True)``; tasks on other workers are
+  untouched. The job manager retries it (a fresh key) and fails it with ``WORKER_LOST`` after
+  the second death, as with the local pool.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import logging
+import time
+import uuid
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Any
+
+import dask
+from distributed import Client, Event, LocalCluster
+from distributed.client import FutureCancelledError
+from distributed.scheduler import KilledWorker
+
+from planners.problem import PlanResult, Progress
+from service.backends.dask_worker import PROGRESS_TOPIC, WarmUp, cancel_event_name, execute
+from service.backends.local import WorkerLost
+from service.worker import Task
+
+log = logging.getLogger("service.backends.dask")
+
+DASK_CONFIG = {
+    "distributed.scheduler.allowed-failures": 0,  # a task that kills its worker fails at once
+    "distributed.worker.daemon": False,  # workers' own processes (none here) may fork
+    "distributed.admin.tick.limit": "30s",  # a long numba call does not warn every 3 s
+}
+
+
+class DaskBackend:
+    def __init__(self, workers: int, *, scheduler: str | None = None, warm: bool = True):
+        self.workers = workers
+        self.scheduler = scheduler
+        self.warm = warm
+        self._cluster: Any = None  # LocalCluster (distributed's API is mostly unannotated)
+        self._client: Any = None  # Client
+        self._keys: dict[str, str] = {}  # task_id → key of its newest submission
+        self._listeners: dict[str, Callable[[Progress], None]] = {}
+        self._reapers: set[asyncio.Task[bool]] = set()
+        self._closed = False
+
+    @property
+    def client(self) -> Any:
+        if self._client is None or self._closed:
+            raise RuntimeError("the Dask backend is not running")
+        return self._client
+
+    # -- lifecycle ------------------------------------------------------------------------
+    async def start(self) -> None:
+        """Start (or connect to) the cluster and wait for warmed-up workers."""
+        self._closed = False
+        dask.config.set(DASK_CONFIG)
+        if self.scheduler is None:
+            self._cluster = await LocalCluster(
+                n_workers=self.workers,
+                threads_per_worker=1,
+                processes=True,
+                asynchronous=True,
+                dashboard_address=None,
+                host="127.0.0.1",
+                silence_logs=logging.WARNING,
+            )
+            self._client = await Client(self._cluster, asynchronous=True)
+        else:
+            self._client = await Client(self.scheduler, asynchronous=True)
+        await self._client.register_plugin(WarmUp(self.warm))
+        await self._client.wait_for_workers(1 if self.scheduler else self.workers)
+        self._client.subscribe_topic(PROGRESS_TOPIC, self._on_event)
+
+    async def close(self) -> None:
+        self._closed = True
+        for reaper in list(self._reapers):
+            reaper.cancel()
+        client, self._client = self._client, None
+        if client is not None:
+            for key in list(self._keys.values()):
+                with contextlib.suppress(Exception):
+                    await Event(cancel_event_name(key), client=client).set()
+            with contextlib.suppress(Exception):
+                client.unsubscribe_topic(PROGRESS_TOPIC)
+            await client.close()
+        cluster, self._cluster = self._cluster, None
+        if cluster is not None:
+            await cluster.close()
+
+    def healthy(self) -> bool:
+        client = self._client
+        if client is None or self._closed or client.status != "running":
+            return False
+        return bool(client.scheduler_info().get("workers"))
+
+    # -- planning -------------------------------------------------------------------------
+    async def run(
+        self, task: Task, *, on_progress: Callable[[Progress], None] | None = None
+    ) -> PlanResult:
+        """Plan ``task`` on the cluster. Raises the planner's ``InvalidInput`` unchanged and
+        ``WorkerLost`` if the worker running it died."""
+        client = self.client
+        key = f"plan-{task.task_id}-{uuid.uuid4().hex[:12]}"
+        self._keys[task.task_id] = key
+        if on_progress is not None:
+            self._listeners[task.task_id] = on_progress
+        submitted = replace(task, progress=on_progress is not None)
+        future = client.submit(execute, submitted, key, key=key, pure=False, retries=0)
+        try:
+            result: PlanResult = await future
+            return result
+        except KilledWorker as exc:
+            raise WorkerLost("the Dask worker running this task died") from exc
+        except FutureCancelledError as exc:
+            raise WorkerLost("the task was cancelled on the cluster", suspect=False) from exc
+        except asyncio.CancelledError:
+            with contextlib.suppress(Exception):
+                await asyncio.shield(Event(cancel_event_name(key), client=client).set())
+            future.cancel()
+            raise
+        finally:
+            if self._keys.get(task.task_id) == key:
+                del self._keys[task.task_id]
+                self._listeners.pop(task.task_id, None)
+            future.release()
+
+    def cancel(self, task_id: str) -> None:
+        """Set the task's cancel event (no-op for unknown or finished tasks)."""
+        key = self._keys.get(task_id)
+        if key is None or self._client is None or self._closed:
+            return
+        event = Event(cancel_event_name(key), client=self._client)
+        asyncio.ensure_future(event.set())
+
+    def reap_later(self, task_id: str, grace_s: float) -> None:
+        if self._client is None or self._closed:
+            return
+        reaper = asyncio.get_running_loop().create_task(self.reap(task_id, grace_s))
+        self._reapers.add(reaper)
+        reaper.add_done_callback(self._reapers.discard)
+
+    async def reap(self, task_id: str, grace_s: float) -> bool:
+        """Stop a task past its hard cap: set its cancel event, wait ``grace_s``, then restart
+        the worker still processing it. True if a worker was restarted."""
+        key = self._keys.get(task_id)
+        if key is None:
+            return False
+        self.cancel(task_id)
+        deadline = time.monotonic() + grace_s
+        while self._keys.get(task_id) == key and time.monotonic() < deadline:
+            await asyncio.sleep(0.05)
+        if self._keys.get(task_id) != key or self._closed:
+            return False
+        processing: dict[str, Any] = await self.client.processing()
+        holders = [address for address, keys in processing.items() if key in keys]
+        if not holders:
+            return False
+        log.warning(
+            "task %s ignored its stop flag for %g s; restarting worker %s",
+            task_id,
+            grace_s,
+            holders,
+        )
+        await self.client.restart_workers(holders, raise_for_error=False)
+        return True
+
+    # -- internals ------------------------------------------------------------------------
+    def _on_event(self, event: tuple[float, dict[str, Any]]) -> None:
+        _, message = event
+        task_id = message.get("task")
+        listener = self._listeners.get(str(task_id))
+        if listener is None or self._keys.get(str(task_id)) != message.get("key"):
+            return  # finished, or an older submission of a retried task
+        try:
+            for iteration, best_length, elapsed_ms in message["batch"]:
+                listener(Progress(int(iteration), best_length, float(elapsed_ms)))
+        except Exception:
+            log.exception("progress listener of task %s failed", task_id)

@@ -1,0 +1,86 @@
+"""What runs on a Dask worker: the worker plugin that warms numba, and the task function.
+
+Imported by the workers (tasks refer to ``execute`` by module path), so it imports only
+``planners``, ``service.worker`` (stdlib + planners) and ``distributed``.
+
+- Cancel: a ``distributed.Event`` named after the task's key; the budget's stop check asks the
+  scheduler at most every ``CANCEL_POLL_S`` (one RPC), so a cancel lands within that time.
+- Progress: batches of ``(iteration, best_length, elapsed_ms)`` sent with
+  ``Worker.log_event`` on the task's topic's shared channel, at most one per
+  ``PROGRESS_INTERVAL_S``; the client subscribes to the topic (``Client.subscribe_topic``).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+from distributed import Event, get_worker
+from distributed.diagnostics.plugin import WorkerPlugin
+
+from planners.problem import Budget, PlanResult
+from planners.runner import run, warm_up
+from service.worker import PROGRESS_INTERVAL_S, Task
+
+PROGRESS_TOPIC = "planner-progress"
+CANCEL_POLL_S = 0.1
+
+
+def cancel_event_name(key: str) -> str:
+    return f"planner-cancel-{key}"
+
+
+class WarmUp(WorkerPlugin):
+    """Compile (load from cache) every numba kernel when a worker starts, before any task."""
+
+    name = "planner-warm-up"
+
+    def __init__(self, warm: bool = True) -> None:
+        self.warm = warm
+
+    def setup(self, worker: Any) -> None:
+        if self.warm:
+            warm_up()
+
+
+def execute(task: Task, key: str) -> PlanResult:
+    """Plan ``task`` under its budget on this worker (the Dask twin of ``service.worker``)."""
+    worker = get_worker()
+    event = Event(cancel_event_name(key), client=worker.client)
+    checked = [0.0, False]  # last poll time, last answer
+
+    def stop() -> bool:
+        now = time.monotonic()
+        if not checked[1] and now - checked[0] >= CANCEL_POLL_S:
+            checked[0] = now
+            checked[1] = bool(event.is_set())
+        return bool(checked[1])
+
+    batch: list[list[Any]] = []
+    last = [-PROGRESS_INTERVAL_S]
+
+    def flush() -> None:
+        if batch:
+            worker.log_event(PROGRESS_TOPIC, {"task": task.task_id, "key": key, "batch": batch})
+            batch.clear()
+
+    def progress(p: Any) -> None:
+        batch.append([p.iteration, p.best_length, p.elapsed_ms])
+        now = time.monotonic()
+        if now - last[0] >= PROGRESS_INTERVAL_S:
+            last[0] = now
+            flush()
+
+    budget = Budget(task.time_limit_s, stop=stop, progress=progress if task.progress else None)
+    try:
+        return run(
+            task.algorithm,
+            task.problem,
+            task.params,
+            seed=task.seed,
+            budget=budget,
+            compare_optimal=task.compare_optimal,
+            max_cells=task.max_cells,
+        )
+    finally:
+        flush()

@@ -1,0 +1,130 @@
+"""DaskBackend on a real in-process LocalCluster (2 worker processes): the LocalBackend's
+contract – results, errors, progress, cancel, crashes, the hard cap – on Dask."""
+
+from __future__ import annotations
+
+import asyncio
+import os
+import signal
+import threading
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+
+from planners.grid import GridEnv
+from planners.polygons import PolygonEnv
+from planners.problem import InvalidInput, Problem, Progress, Status
+from service.backends.dask import DaskBackend
+from service.backends.local import WorkerLost
+from tests.service.test_backend import OPEN_GRID, Loop, long_task, task
+
+pytest.importorskip("distributed")
+
+
+@pytest.fixture(scope="module")
+def loop() -> Iterator[Loop]:
+    lp = Loop()
+    yield lp
+    lp.close()
+
+
+@pytest.fixture(scope="module")
+def backend(loop: Loop) -> Iterator[DaskBackend]:
+    be = DaskBackend(2, warm=True)
+    loop.run(be.start(), timeout=180)
+    yield be
+    loop.run(be.close(), timeout=60)
+
+
+async def worker_pids(be: DaskBackend) -> dict[str, int]:
+    return dict(await be.client.run(os.getpid))
+
+
+def test_run_returns_the_planners_result(loop: Loop, backend: DaskBackend) -> None:
+    problem = Problem(GridEnv.from_rows(["...", ".#.", "..."]), (0.5, 0.5), (2.5, 2.5))
+    result = loop.run(backend.run(task("astar", problem)))
+    assert result.status is Status.SOLVED
+    assert result.length == pytest.approx(4.0)
+    assert backend.healthy()
+
+
+def test_invalid_input_comes_back_unchanged(loop: Loop, backend: DaskBackend) -> None:
+    env = PolygonEnv.from_spec([], bounds=[0, 0, 10, 10])
+    problem = Problem(env, (1.0, 1.0), (9.0, 9.0), raster_resolution=0.001)
+    with pytest.raises(InvalidInput) as info:
+        loop.run(backend.run(task("astar", problem, max_cells=1000)))
+    assert info.value.code == "LIMIT_EXCEEDED" and info.value.field == "raster_resolution"
+
+
+def test_progress_then_cancel(loop: Loop, backend: DaskBackend) -> None:
+    seen: list[Progress] = []
+    first = threading.Event()
+
+    def on_progress(progress: Progress) -> None:
+        seen.append(progress)
+        first.set()
+
+    t = long_task()
+
+    async def run_and_cancel() -> Any:
+        running = asyncio.ensure_future(backend.run(t, on_progress=on_progress))
+        while not first.is_set():
+            await asyncio.sleep(0.01)
+        backend.cancel(t.task_id)
+        return await running
+
+    result = loop.run(run_and_cancel(), timeout=60)
+    assert result.status is Status.CANCELLED
+    assert seen and seen[0].iteration >= 1
+    assert [p.iteration for p in seen] == sorted(p.iteration for p in seen)
+
+
+def test_dead_worker_gives_worker_lost_and_the_cluster_recovers(
+    loop: Loop, backend: DaskBackend
+) -> None:
+    t = long_task()
+    started = threading.Event()
+    before = loop.run(worker_pids(backend))
+
+    async def run_and_kill() -> Any:
+        running = asyncio.ensure_future(backend.run(t, on_progress=lambda _p: started.set()))
+        while not started.is_set():
+            await asyncio.sleep(0.01)
+        processing = await backend.client.processing()
+        busy = [a for a, keys in processing.items() if keys]
+        os.kill(before[busy[0]], signal.SIGKILL)
+        return await running
+
+    with pytest.raises(WorkerLost) as info:
+        loop.run(run_and_kill(), timeout=60)
+    assert info.value.suspect
+    problem = Problem(OPEN_GRID, (0.5, 0.5), (9.5, 9.5))
+    result = loop.run(backend.run(task("astar", problem)), timeout=120)
+    assert result.status is Status.SOLVED
+    assert backend.healthy()
+
+
+def test_a_planner_that_ignores_its_stop_flag_is_reaped(
+    loop: Loop, backend: DaskBackend, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(backend, "cancel", lambda task_id: None)  # the flag is never seen
+    started = threading.Event()
+    stuck = long_task()
+
+    async def reap_a_stuck_task() -> tuple[bool, BaseException | None]:
+        running = asyncio.ensure_future(backend.run(stuck, on_progress=lambda _p: started.set()))
+        while not started.is_set():
+            await asyncio.sleep(0.01)
+        killed = await backend.reap(stuck.task_id, grace_s=0.2)
+        try:
+            await running
+        except WorkerLost as exc:
+            return killed, exc
+        return killed, None
+
+    killed, error = loop.run(reap_a_stuck_task(), timeout=120)
+    assert killed and isinstance(error, WorkerLost)
+    after = loop.run(backend.run(task("astar", Problem(OPEN_GRID, (0.5, 0.5), (9.5, 9.5)))), 120)
+    assert after.status is Status.SOLVED
+    assert not loop.run(backend.reap("no-such-task", grace_s=0.0))
