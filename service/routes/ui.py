@@ -15,7 +15,7 @@ from fastapi.openapi.docs import (
     get_swagger_ui_html,
     get_swagger_ui_oauth2_redirect_html,
 )
-from starlette.responses import HTMLResponse
+from starlette.responses import FileResponse, HTMLResponse
 from starlette.staticfiles import StaticFiles
 
 STATIC_DIR = Path(__file__).resolve().parent.parent / "static"
@@ -39,6 +39,12 @@ SWAGGER_PARAMETERS = {
 def static_files() -> StaticFiles:
     """The ``/static`` mount (playground, vendored docs assets)."""
     return StaticFiles(directory=STATIC_DIR)
+
+
+@router.get("/")
+async def playground() -> FileResponse:
+    """The playground: pick or draw a map, run planners side by side, compare."""
+    return FileResponse(STATIC_DIR / "index.html", media_type="text/html")
 
 
 @router.get("/docs")

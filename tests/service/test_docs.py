@@ -164,6 +164,7 @@ def test_vendored_files_carry_their_licence() -> None:
         assert (vendor / folder / "LICENSE").stat().st_size > 500
         assert f"`{folder}/`" in readme
     assert "5.36.0" in readme and "2.5.4" in readme
+    assert "cdn.redoc.ly" not in (vendor / "redoc" / "redoc.standalone.js").read_text()
     assert (
         'PACKAGE_VERSION:"5.36.0"' in (vendor / "swagger-ui" / "swagger-ui-bundle.js").read_text()
     )

@@ -1,0 +1,157 @@
+"""The playground and the docs pages in a real browser (Debian's Chromium through Playwright).
+
+The playground's answers are checked against the API: the same request sent to ``POST /v1/plan``
+must give the same length as the row the page shows.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import httpx
+import pytest
+
+from tests.browser.conftest import CHROMIUM, ENABLE, Watch
+
+if CHROMIUM is None:
+    pytest.skip(ENABLE, allow_module_level=True)
+pytest.importorskip("playwright", reason="pip install -e '.[dev]' (playwright)")
+
+EXAMPLES = json.loads(
+    (Path(__file__).resolve().parents[2] / "service/static/examples.json").read_text()
+)["examples"]
+TIMEOUT_MS = 60_000
+Page = tuple[Any, Watch]
+
+
+def example(example_id: str) -> dict[str, Any]:
+    (found,) = [e for e in EXAMPLES if e["id"] == example_id]
+    return found
+
+
+def open_playground(page: Any, server: str) -> None:
+    page.goto(f"{server}/")
+    page.wait_for_selector("body[data-ready=true]", timeout=TIMEOUT_MS)
+
+
+def coloured_pixels(page: Any, testid: str, algorithm: str) -> int:
+    """Pixels of ``algorithm``'s colour (as the page assigns it) on a canvas."""
+    script = """([testid, algorithm]) => {
+        const canvas = document.querySelector(`[data-testid="${testid}"]`);
+        const swatch = document.querySelector(
+            `tr[data-algorithm="${algorithm}"] .swatch`);
+        const rgb = getComputedStyle(swatch).backgroundColor.match(/\\d+/g).map(Number);
+        const data = canvas.getContext("2d").getImageData(0, 0, canvas.width, canvas.height).data;
+        let n = 0;
+        for (let i = 0; i < data.length; i += 4) {
+            if (Math.abs(data[i] - rgb[0]) < 8 && Math.abs(data[i + 1] - rgb[1]) < 8
+                && Math.abs(data[i + 2] - rgb[2]) < 8 && data[i + 3] > 200) n++;
+        }
+        return n;
+    }"""
+    return int(page.evaluate(script, [testid, algorithm]))
+
+
+def test_compare_two_algorithms_on_an_example(page: Page, server: str) -> None:
+    tab, watch = page
+    open_playground(tab, server)
+    chosen = example("aco_textbook_20x20")
+    tab.get_by_test_id("example-select").select_option(chosen["id"])
+    tab.get_by_test_id("algorithm-select").select_option(["astar", "aco_hybrid"])
+    tab.get_by_test_id("run").click()
+    rows = tab.get_by_test_id("result-row")
+    tab.wait_for_function(
+        "document.querySelectorAll('[data-testid=result-row]').length === 2", timeout=TIMEOUT_MS
+    )
+    shown = {
+        rows.nth(i).get_attribute("data-algorithm"): (
+            rows.nth(i).get_attribute("data-status"),
+            rows.nth(i).get_attribute("data-length"),
+        )
+        for i in range(rows.count())
+    }
+    assert set(shown) == {"astar", "aco_hybrid"}
+    for algorithm, (status, length) in shown.items():
+        assert status == "SOLVED", (algorithm, status)
+        request = {
+            "map": chosen["map"],
+            "start": chosen["start"],
+            "goal": chosen["goal"],
+            "algorithm": algorithm,
+            "seed": 1,
+            "time_limit_s": 20,
+            "compare_optimal": True,
+        }
+        answer = httpx.post(f"{server}/v1/plan", json=request, timeout=60).json()
+        assert answer["status"] == "SOLVED"
+        assert float(length) == answer["length"], algorithm
+    # the grid optimum of this map is 37.8995 (tests/data/aco_grids/README.md)
+    assert abs(float(shown["astar"][1]) - 37.8995) < 1e-4
+    plot = tab.get_by_test_id("convergence-plot")
+    assert int(plot.get_attribute("data-points")) >= 1  # aco_hybrid's iterations
+    assert coloured_pixels(tab, "convergence-plot", "aco_hybrid") > 50
+    for algorithm in shown:  # each path drawn in its own colour
+        assert coloured_pixels(tab, "map-canvas", algorithm) > 50, algorithm
+    row = tab.locator("[data-testid=result-row][data-algorithm=astar]")
+    assert "+0.00 %" in row.inner_text()  # gap to the optimum
+    watch.assert_clean()
+
+
+def test_a_problem_is_shown_with_its_detail(page: Page, server: str) -> None:
+    tab, watch = page
+    open_playground(tab, server)
+    tab.get_by_test_id("example-select").select_option("aco_textbook_20x20")
+    tab.get_by_test_id("algorithm-select").select_option(["theta_star"])
+    # the start on cell (row 0, col 7), a wall: world (7.5, 19.5)
+    canvas = tab.get_by_test_id("map-canvas")
+    box = canvas.bounding_box()
+    scale = (box["width"] - 16) / 20
+    canvas.click(position={"x": 8 + 7.5 * scale, "y": 8 + (20 - 19.5) * scale})
+    tab.get_by_test_id("run").click()
+    row = tab.locator("[data-testid=result-row][data-algorithm=theta_star]")
+    row.wait_for(timeout=TIMEOUT_MS)
+    assert row.get_attribute("data-status") == "START_OCCUPIED"
+    job = httpx.get(f"{server}/v1/jobs/{row.get_attribute('data-job')}", timeout=10).json()
+    assert job["error"]["code"] == "START_OCCUPIED"
+    assert job["error"]["detail"] in row.inner_text()  # the problem's detail, as the API says
+    watch.assert_clean()
+
+
+def test_polygon_map_with_the_maklink_graph(page: Page, server: str) -> None:
+    tab, watch = page
+    open_playground(tab, server)
+    tab.get_by_test_id("example-select").select_option("factory_polygons")
+    tab.get_by_test_id("algorithm-select").select_option(["aco_maklink", "visibility_graph"])
+    tab.locator("#show-graph").check()
+    tab.get_by_test_id("run").click()
+    tab.wait_for_function(
+        "document.querySelectorAll('[data-testid=result-row]').length === 2", timeout=TIMEOUT_MS
+    )
+    rows = tab.get_by_test_id("result-row")
+    lengths = {
+        rows.nth(i).get_attribute("data-algorithm"): float(rows.nth(i).get_attribute("data-length"))
+        for i in range(2)
+    }
+    assert lengths["visibility_graph"] <= lengths["aco_maklink"] + 1e-9
+    assert abs(lengths["visibility_graph"] - 50.11) < 0.01  # README: the factory's optimum
+    watch.assert_clean()
+
+
+@pytest.mark.parametrize(
+    ("path", "ready", "texts"),
+    [
+        ("/docs", ".opblock", ["createJob", "listAlgorithms", "jobEvents", "Plan a path now"]),
+        ("/redoc", "[role=menuitem], .menu-content", ["Plan a path now", "Submit a planning job"]),
+    ],
+)
+def test_docs_render_offline(
+    page: Page, server: str, path: str, ready: str, texts: list[str]
+) -> None:
+    tab, watch = page
+    tab.goto(f"{server}{path}")
+    tab.wait_for_selector(ready, timeout=TIMEOUT_MS)
+    for text in texts:
+        tab.get_by_text(text).filter(visible=True).first.wait_for(timeout=TIMEOUT_MS)
+    watch.assert_clean()
