@@ -103,6 +103,11 @@ function mapFromJson(m) {
   }
   const resolution = m.resolution ?? 1;
   const origin = m.origin ?? [0, 0];
+  if (m.kind === "movingai" && typeof m.text === "string") {
+    const grid = parseMovingAi(m.text);
+    return { ...grid, resolution, origin: [origin[0], origin[1]] };
+  }
+  if (m.kind && m.kind !== "grid") throw new Error(`the playground draws 'grid', 'movingai' and 'polygons' maps, not '${m.kind}'`);
   if (Array.isArray(m.rows)) return gridFromRows(m.rows, resolution, origin);
   if (Array.isArray(m.cells)) return gridFromCells(m.cells, resolution, origin);
   throw new Error("not a map: expected kind 'grid' with rows or cells, or kind 'polygons'");

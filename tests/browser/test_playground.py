@@ -139,6 +139,47 @@ def test_polygon_map_with_the_maklink_graph(page: Page, server: str) -> None:
     watch.assert_clean()
 
 
+def test_upload_click_and_paint_use_the_service_coordinates(page: Page, server: str) -> None:
+    """Rows top first, y up, points at cell centres: a wall painted down column 3 from the top
+    row to row 6 must give the same plan as the same rows sent to the API."""
+    tab, watch = page
+    open_playground(tab, server)
+    data = Path(__file__).resolve().parents[1] / "data" / "movingai" / "empty-8-8.map"
+    tab.locator("#upload").set_input_files(str(data))
+    canvas = tab.get_by_test_id("map-canvas")
+    box = canvas.bounding_box()
+    scale = (box["width"] - 16) / 8
+
+    def at(x: float, y: float) -> tuple[float, float]:  # world metres -> page pixels
+        return box["x"] + 8 + x * scale, box["y"] + 8 + (8 - y) * scale
+
+    tab.locator("button[data-tool=start]").click()
+    tab.mouse.click(*at(0.4, 7.6))  # snaps to the centre of cell (0, 0): (0.5, 7.5)
+    tab.locator("button[data-tool=goal]").click()
+    tab.mouse.click(*at(7.3, 7.2))  # cell (0, 7): (7.5, 7.5)
+    tab.locator("button[data-tool=paint]").click()
+    tab.mouse.move(*at(3.5, 7.5))
+    tab.mouse.down()
+    tab.mouse.move(*at(3.5, 1.5), steps=24)  # rows 0..6 of column 3
+    tab.mouse.up()
+    tab.get_by_test_id("algorithm-select").select_option(["astar"])
+    tab.get_by_test_id("run").click()
+    row = tab.locator("[data-testid=result-row][data-algorithm=astar]")
+    row.wait_for(timeout=TIMEOUT_MS)
+    rows = ["...@...." if r < 7 else "........" for r in range(8)]
+    request = {
+        "map": {"kind": "grid", "resolution": 1.0, "origin": [0, 0], "rows": rows},
+        "start": [0.5, 7.5],
+        "goal": [7.5, 7.5],
+        "algorithm": "astar",
+    }
+    answer = httpx.post(f"{server}/v1/plan", json=request, timeout=60).json()
+    assert row.get_attribute("data-status") == "SOLVED"
+    assert float(row.get_attribute("data-length")) == answer["length"]
+    assert answer["length"] > 7.0 + 4  # it goes round the wall's open bottom end
+    watch.assert_clean()
+
+
 @pytest.mark.parametrize(
     ("path", "ready", "texts"),
     [
