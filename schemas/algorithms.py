@@ -21,6 +21,19 @@ class AlgorithmInfo(BaseModel):
     defaults: dict[str, Any]
 
 
+class MapfAlgorithmInfo(BaseModel):
+    """A multi-robot (MAPF) solver of ``POST /v1/mapf``."""
+
+    name: str
+    description: str
+    citation: str
+    complete: bool = Field(description="Finds a plan whenever one exists (proves none).")
+    optimal: bool = Field(description="Optimal for sum_of_costs.")
+    default: bool = Field(description="Used when the request names no algorithm.")
+    params_schema: dict[str, Any] = Field(description="JSON schema of the params object.")
+    defaults: dict[str, Any]
+
+
 class Limits(BaseModel):
     max_body_bytes: int
     max_grid_cells: int
@@ -28,6 +41,8 @@ class Limits(BaseModel):
     max_polygons: int
     max_vertices: int
     max_ants_x_iterations: int
+    max_mapf_agents: int
+    max_mapf_agent_cells: int
     sync_time_limit_s: float
     max_job_time_s: float
     max_queue: int
@@ -36,4 +51,7 @@ class Limits(BaseModel):
 
 class AlgorithmsResponse(BaseModel):
     algorithms: list[AlgorithmInfo]
+    mapf_algorithms: list[MapfAlgorithmInfo] = Field(
+        description="Multi-robot solvers of POST /v1/mapf (listed apart from the planners)."
+    )
     limits: Limits

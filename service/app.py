@@ -23,7 +23,7 @@ from service.compression import GunzipRequest
 from service.errors import PROBLEM_JSON
 from service.jobs import start_jobs
 from service.middleware import BodyLimit, CatchAll
-from service.routes import algorithms, health, jobs, plan, ui
+from service.routes import algorithms, health, jobs, mapf, plan, ui
 from service.settings import Settings
 
 log = logging.getLogger("service")
@@ -75,6 +75,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.ready_checks = {}
     errors.install(app)
     app.include_router(plan.router)
+    app.include_router(mapf.router)
     app.include_router(algorithms.router)
     app.include_router(health.router)
     app.include_router(jobs.router)

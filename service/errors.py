@@ -18,6 +18,7 @@ from fastapi.exceptions import RequestValidationError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.responses import Response
 
+from planners.mapf.registry import MAPF_REGISTRY
 from planners.problem import InvalidInput, Status
 from planners.registry import REGISTRY
 from schemas.maps import MAP_KINDS
@@ -145,7 +146,7 @@ def _field_path(loc: Sequence[int | str]) -> list[str]:
     parts = [str(p) for p in loc]
     if parts and parts[0] == "body":
         parts = parts[1:]
-    if parts and parts[0] in REGISTRY:  # algorithm union tag
+    if parts and (parts[0] in REGISTRY or parts[0] in MAPF_REGISTRY):  # algorithm union tag
         parts = parts[1:]
     out: list[str] = []
     for part in parts:
@@ -179,6 +180,14 @@ def from_validation_errors(raw: Sequence[Any]) -> ProblemError:
                 message = f"Unknown algorithm {name!r}; available: {sorted(REGISTRY)}."
             else:
                 message = f"Field required; one of {sorted(REGISTRY)}."
+            errors.append(field_error("algorithm", message, kind))
+            continue
+        elif kind == "mapf_algorithm":  # schemas.mapf's discriminator: an unknown solver
+            code = "INVALID_PLANNER"
+            body = err.get("input")
+            tag = body.get("algorithm") if isinstance(body, dict) else None
+            name = tag if len(str(tag)) <= 80 else f"{str(tag)[:77]}..."
+            message = f"Unknown MAPF algorithm {name!r}; available: {list(MAPF_REGISTRY)}."
             errors.append(field_error("algorithm", message, kind))
             continue
         elif kind == "literal_error" and path == ["algorithm"]:

@@ -32,6 +32,7 @@ from typing import Any, Protocol
 from fastapi import FastAPI
 from pydantic import ValidationError
 
+from planners.mapf.instance import MapfResult
 from planners.problem import InvalidInput, PlanResult, Progress, Status
 from schemas.requests import parse_request
 from service.backends.local import Task, WorkerLost
@@ -44,8 +45,16 @@ from service.errors import (
     from_status,
     from_validation_errors,
 )
+from service.mapf import (
+    is_mapf_request,
+    mapf_failure,
+    mapf_result_to_wire,
+    parse_mapf,
+    to_mapf_task,
+)
 from service.settings import Settings
 from service.store import JobRecord, JobState, JobStore, Page, SqliteJobStore
+from service.worker import MapfTask
 
 log = logging.getLogger(__name__)
 
@@ -55,7 +64,7 @@ MAX_WORKER_DEATHS = 2  # a job whose worker died this many times fails with WORK
 class Backend(Protocol):
     async def run(
         self, task: Any, *, on_progress: Callable[[Progress], None] | None = None
-    ) -> PlanResult: ...
+    ) -> PlanResult | MapfResult: ...
 
     def cancel(self, task_id: str) -> None: ...
 
@@ -71,7 +80,7 @@ class Codec(Protocol):
         """The backend task of a request; raises ``ProblemError``/``InvalidInput`` (422)."""
 
     def outcome(
-        self, job_id: str, request: dict[str, Any], result: PlanResult
+        self, job_id: str, request: dict[str, Any], result: PlanResult | MapfResult
     ) -> tuple[JobState, dict[str, Any] | None, dict[str, Any] | None]:
         """Final state, wire result and problem details of a planner's result."""
 
@@ -354,7 +363,7 @@ class JobManager:
                     self._pending.appendleft(record.id)
                 self._release()
 
-    async def _run_capped(self, live: _Live) -> PlanResult:
+    async def _run_capped(self, live: _Live) -> PlanResult | MapfResult:
         """``backend.run`` under the hard cap (time limit + grace): a planner that ignores its
         budget is reaped by the backend (its process killed) and the job fails with TIMEOUT."""
         run = self.backend.run(live.task, on_progress=lambda p: self._on_progress(live, p))
@@ -536,7 +545,11 @@ class WireCodec:
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
 
-    def task(self, job_id: str, request: dict[str, Any], parsed: Any = None) -> Task:
+    def task(self, job_id: str, request: dict[str, Any], parsed: Any = None) -> Task | MapfTask:
+        if is_mapf_request(request):
+            mapf = parsed if parsed is not None else parse_mapf(request)
+            cap = self.settings.max_job_time_s
+            return to_mapf_task(mapf, self.settings, time_cap_s=cap, task_id=job_id)
         if parsed is None:
             try:
                 parsed = parse_request(request)
@@ -547,8 +560,10 @@ class WireCodec:
         )
 
     def outcome(
-        self, job_id: str, request: dict[str, Any], result: PlanResult
+        self, job_id: str, request: dict[str, Any], result: PlanResult | MapfResult
     ) -> tuple[JobState, dict[str, Any] | None, dict[str, Any] | None]:
+        if isinstance(result, MapfResult):
+            return self._mapf_outcome(job_id, request, result)
         wire = result_to_wire(result, include_field=bool(request.get("include_field")))
         if result.status is Status.SOLVED and result.path is not None:
             return JobState.SUCCEEDED, wire, None
@@ -556,6 +571,16 @@ class WireCodec:
             return JobState.CANCELLED, wire, self.problem(job_id, "CANCELLED", result.message)
         problem = from_status(result.status, result.message, extra=failure_members(wire))
         return JobState.FAILED, None, problem.body(f"/v1/jobs/{job_id}")
+
+    def _mapf_outcome(
+        self, job_id: str, request: dict[str, Any], result: MapfResult
+    ) -> tuple[JobState, dict[str, Any] | None, dict[str, Any] | None]:
+        wire = mapf_result_to_wire(result, request)
+        if result.solved:
+            return JobState.SUCCEEDED, wire, None
+        if result.status is Status.CANCELLED:
+            return JobState.CANCELLED, wire, self.problem(job_id, "CANCELLED", result.message)
+        return JobState.FAILED, None, mapf_failure(result, wire, request).body(f"/v1/jobs/{job_id}")
 
     def problem(self, job_id: str, code: str, detail: str) -> dict[str, Any]:
         instance = f"/v1/jobs/{job_id}"

@@ -12,15 +12,18 @@ import asyncio
 import contextlib
 from typing import Any
 
-from pydantic import ValidationError
+from pydantic import TypeAdapter, ValidationError
+from pydantic_core import from_json
 from starlette.requests import Request
 
 from planners.problem import PlanResult, Status
+from schemas.mapf import MapfRequestBase, mapf_request_adapter
 from schemas.requests import RequestBase, plan_request_adapter
 from service.backends.local import LocalBackend, WorkerLost
 from service.convert import failure_members, map_size, result_to_wire, to_task
 from service.errors import ProblemError, field_error, from_status, from_validation_errors
 from service.settings import Settings
+from service.worker import AnyResult, AnyTask
 
 OFF_LOOP_MAP_SIZE = 50_000  # grid cells or polygon vertices; bigger maps are built in a thread
 OFF_LOOP_BODY_BYTES = 256 * 1024  # bigger bodies are parsed and validated in a thread
@@ -37,7 +40,27 @@ def _not_json(detail: str) -> ProblemError:
 
 
 async def read_plan_request(request: Request) -> RequestBase:
-    """The request body as a validated plan request, in one pass (pydantic's JSON parser).
+    """The body of ``POST /v1/plan`` (see ``read_request``)."""
+    body: RequestBase = await read_request(request, plan_request_adapter)
+    return body
+
+
+async def read_mapf_request(request: Request) -> MapfRequestBase:
+    """The body of ``POST /v1/mapf`` (see ``read_request``)."""
+    body: MapfRequestBase = await read_request(request, mapf_request_adapter)
+    return body
+
+
+async def read_job_request(request: Request) -> RequestBase | MapfRequestBase:
+    """The body of ``POST /v1/jobs``: a MAPF request when its object has ``agents``, else a
+    plan request (see ``read_request``)."""
+    body: RequestBase | MapfRequestBase = await read_request(request, None)
+    return body
+
+
+async def read_request(request: Request, adapter: TypeAdapter[Any] | None) -> Any:
+    """The request body validated by ``adapter`` in one pass (pydantic's JSON parser); None
+    chooses by the body (jobs).
 
     Strict JSON: NaN/Infinity, trailing garbage and non-JSON content types are rejected, and so
     is a body compressed other than by gzip (415; gzip is inflated by
@@ -64,28 +87,55 @@ async def read_plan_request(request: Request) -> RequestBase:
     body = await request.body()
     if not body.strip():
         raise _not_json("A JSON request body is required.")
+    if adapter is None:
+        adapter = mapf_request_adapter if _is_mapf_body(body) else plan_request_adapter
     try:
         if len(body) > OFF_LOOP_BODY_BYTES:
-            return await asyncio.to_thread(plan_request_adapter.validate_json, body)
-        return plan_request_adapter.validate_json(body)
+            return await asyncio.to_thread(adapter.validate_json, body)
+        return adapter.validate_json(body)
     except ValidationError as exc:
         raise from_validation_errors(exc.errors(include_url=False)) from None
+
+
+def _is_mapf_body(body: bytes) -> bool:
+    """A body whose top-level object has ``agents`` is a MAPF request (jobs take both)."""
+    if b'"agents"' not in body:
+        return False
+    try:
+        data = from_json(body)
+    except ValueError:
+        return False  # not JSON: the plan adapter reports it
+    return isinstance(data, dict) and "agents" in data
 
 
 async def plan_now(app_state: Any, request: RequestBase) -> dict[str, Any]:
     """Plan ``request`` now; the wire result on success, else raise its ``ProblemError``."""
     settings: Settings = app_state.settings
-    backend: LocalBackend = app_state.backend
     if map_size(request) > OFF_LOOP_MAP_SIZE:  # parsing a big map must not stall the loop
         task = await asyncio.to_thread(
             to_task, request, settings, time_cap_s=settings.sync_time_limit_s
         )
     else:
         task = to_task(request, settings, time_cap_s=settings.sync_time_limit_s)
+    result = await run_now(app_state, task)
+    if not isinstance(result, PlanResult):
+        raise TypeError("a plan task answered a MAPF result")
+    wire = result_to_wire(result, include_field=request.include_field)
+    if result.status is not Status.SOLVED or result.path is None:
+        detail = result.message or describe_status(result.status, request)
+        raise from_status(result.status, detail, extra=failure_members(wire))
+    return wire
+
+
+async def run_now(app_state: Any, task: AnyTask) -> AnyResult:
+    """Run ``task`` in the pool under the hard cap (``POST /v1/plan``, ``POST /v1/mapf``):
+    TIMEOUT past it, WORKER_LOST (503) if its worker died."""
+    settings: Settings = app_state.settings
+    backend: LocalBackend = app_state.backend
     hard_cap = task.time_limit_s + settings.hard_cap_grace_s
     jobs = getattr(app_state, "jobs", None)  # shares the pool's slots and queue limit with jobs
 
-    async def run_in_slot() -> PlanResult:
+    async def run_in_slot() -> AnyResult:
         async with jobs.slot() if jobs is not None else contextlib.nullcontext():
             try:
                 return await backend.run(task)
@@ -98,7 +148,7 @@ async def plan_now(app_state: Any, request: RequestBase) -> dict[str, Any]:
 
     try:
         async with asyncio.timeout(hard_cap):  # unlike wait_for, no extra task per request
-            result = await run_in_slot()
+            return await run_in_slot()
     except TimeoutError:
         backend.cancel(task.task_id)
         reap = getattr(backend, "reap_later", None)  # killed if it ignores its stop flag
@@ -118,11 +168,6 @@ async def plan_now(app_state: Any, request: RequestBase) -> dict[str, Any]:
             f"{exc}; the pool was restarted, retry the request.",
             headers={"Retry-After": "1"},
         ) from None
-    wire = result_to_wire(result, include_field=request.include_field)
-    if result.status is not Status.SOLVED or result.path is None:
-        detail = result.message or describe_status(result.status, request)
-        raise from_status(result.status, detail, extra=failure_members(wire))
-    return wire
 
 
 def describe_status(status: Status, request: RequestBase) -> str:

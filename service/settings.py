@@ -63,6 +63,14 @@ class Settings(BaseSettings):
     max_ants_x_iterations: int = Field(
         default=2_000_000, ge=1, description="ants x iterations of an ant-colony request."
     )
+    max_mapf_agents: int = Field(
+        default=1000, ge=1, le=100_000, description="Robots in one MAPF request."
+    )
+    max_mapf_agent_cells: int = Field(
+        default=40_000_000,
+        ge=1,
+        description="Robots x free cells of a MAPF request (its distance tables).",
+    )
     sync_time_limit_s: float = Field(
         default=30.0, gt=0, description="Largest (and default) time_limit_s of POST /v1/plan."
     )

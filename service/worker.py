@@ -20,6 +20,9 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+from planners.grid import GridEnv
+from planners.mapf import runner as mapf_runner
+from planners.mapf.instance import MapfProblem, MapfResult
 from planners.problem import Budget, PlanResult, Problem, Progress
 from planners.runner import run, warm_up
 
@@ -40,6 +43,25 @@ class Task:
     max_cells: int | None = None
     slot: int = -1  # cancel-flag slot, assigned by the backend on submission
     progress: bool = True  # send progress reports (False when nobody listens: POST /v1/plan)
+
+
+@dataclass(frozen=True)
+class MapfTask:
+    """A multi-robot problem (picklable); ``env`` places the cells in the world frame."""
+
+    task_id: str
+    algorithm: str
+    env: GridEnv
+    problem: MapfProblem
+    params: dict[str, Any]
+    seed: int | None
+    time_limit_s: float
+    slot: int = -1
+    progress: bool = True
+
+
+AnyTask = Task | MapfTask
+AnyResult = PlanResult | MapfResult
 
 
 @dataclass
@@ -71,7 +93,7 @@ def loaded_top_level_modules() -> list[str]:
     return sorted({name.partition(".")[0] for name in sys.modules})
 
 
-def execute(task: Task) -> PlanResult:
+def execute(task: AnyTask) -> AnyResult:
     """Plan ``task`` under its budget; exceptions (InvalidInput, bugs) propagate to the caller."""
     flags = _channels.cancel
     slot = task.slot
@@ -87,6 +109,8 @@ def execute(task: Task) -> PlanResult:
     sender = _ProgressSender(task.task_id, _channels.progress if task.progress else None)
     budget = Budget(task.time_limit_s, stop=stop, progress=sender.send if sender.queue else None)
     try:
+        if isinstance(task, MapfTask):
+            return _solve_mapf(task, budget)
         return run(
             task.algorithm,
             task.problem,
@@ -98,6 +122,17 @@ def execute(task: Task) -> PlanResult:
         )
     finally:
         sender.flush()
+
+
+def _solve_mapf(task: MapfTask, budget: Budget) -> MapfResult:
+    """MAPF through its runner; the world points of every path are added here (the env's
+    frame), so the API process only renames agents."""
+    result = mapf_runner.run(
+        task.algorithm, task.problem, task.params, seed=task.seed, budget=budget
+    )
+    if result.paths is not None:
+        result.points = [task.env.cell_centers(p) for p in result.paths]
+    return result
 
 
 class _ProgressSender:

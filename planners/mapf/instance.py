@@ -56,6 +56,7 @@ class MapfResult:
 
     status: Status
     paths: list[np.ndarray] | None = None
+    points: list[np.ndarray] | None = None  # world points of ``paths`` (filled by the caller)
     costs: np.ndarray | None = None
     sum_of_costs: int | None = None
     makespan: int | None = None

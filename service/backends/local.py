@@ -37,9 +37,9 @@ from concurrent.futures.process import BrokenProcessPool
 from dataclasses import replace
 from typing import Any
 
-from planners.problem import PlanResult, Progress
+from planners.problem import Progress
 from service import worker
-from service.worker import Task
+from service.worker import AnyResult, AnyTask, Task
 
 __all__ = ["LocalBackend", "Task", "WorkerLost"]
 
@@ -184,8 +184,8 @@ class LocalBackend:
 
     # -- planning -------------------------------------------------------------------------
     async def run(
-        self, task: Task, *, on_progress: Callable[[Progress], None] | None = None
-    ) -> PlanResult:
+        self, task: AnyTask, *, on_progress: Callable[[Progress], None] | None = None
+    ) -> AnyResult:
         """Plan ``task`` in the pool. Raises the planner's ``InvalidInput`` unchanged and
         ``WorkerLost`` if the worker died (after rebuilding the pool)."""
         if self._closed or self._generation is None:
@@ -205,7 +205,7 @@ class LocalBackend:
             raise WorkerLost(f"the planning pool was broken: {exc}", suspect=False) from exc
         # One hop back to the loop per task: the done callback frees the slot and settles
         # ``waiter`` in a single call (asyncio.wrap_future would add a second wake-up).
-        waiter: asyncio.Future[PlanResult] = asyncio.get_running_loop().create_future()
+        waiter: asyncio.Future[AnyResult] = asyncio.get_running_loop().create_future()
         future.add_done_callback(lambda _f: self._ended(future, task.task_id, slot, waiter))
         try:
             return await waiter
@@ -300,7 +300,7 @@ class LocalBackend:
                 self._listeners.pop(task_id, None)
 
     def _ended(
-        self, future: Any, task_id: str, slot: int, waiter: asyncio.Future[PlanResult]
+        self, future: Any, task_id: str, slot: int, waiter: asyncio.Future[AnyResult]
     ) -> None:
         """Done callback (pool thread): note the task's worker pid, then hand over to the loop
         (free the slot, settle ``waiter``)."""
@@ -311,7 +311,7 @@ class LocalBackend:
                 loop.call_soon_threadsafe(self._settle, future, task_id, slot, waiter)
 
     def _settle(
-        self, future: Any, task_id: str, slot: int, waiter: asyncio.Future[PlanResult]
+        self, future: Any, task_id: str, slot: int, waiter: asyncio.Future[AnyResult]
     ) -> None:
         """On the loop: free the task's slot, then pass its outcome to the awaiting ``run``."""
         self._release(task_id, slot)

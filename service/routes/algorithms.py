@@ -6,8 +6,9 @@ from typing import Any
 
 from fastapi import APIRouter, Request
 
+from planners.mapf.registry import DEFAULT_SOLVER, MAPF_REGISTRY
 from planners.registry import REGISTRY
-from schemas.algorithms import AlgorithmInfo, AlgorithmsResponse, Limits
+from schemas.algorithms import AlgorithmInfo, AlgorithmsResponse, Limits, MapfAlgorithmInfo
 from schemas.requests import params_model
 from service.settings import Settings
 
@@ -35,8 +36,23 @@ def catalogue(settings: Settings) -> AlgorithmsResponse:
                 defaults=model().model_dump(),
             )
         )
+    mapf = []
+    for name, solver in MAPF_REGISTRY.items():
+        model = params_model(solver.params)
+        mapf.append(
+            MapfAlgorithmInfo(
+                name=name,
+                description=solver.description,
+                citation=solver.citation,
+                complete=solver.complete,
+                optimal=solver.optimal,
+                default=name == DEFAULT_SOLVER,
+                params_schema=model.model_json_schema(),
+                defaults=model().model_dump(),
+            )
+        )
     limits = Limits(**settings.model_dump(include=set(Limits.model_fields)))
-    return AlgorithmsResponse(algorithms=infos, limits=limits)
+    return AlgorithmsResponse(algorithms=infos, mapf_algorithms=mapf, limits=limits)
 
 
 @router.get(

@@ -16,8 +16,9 @@ from schemas.jobs import Job, JobPage, JobStateName
 from schemas.problems import ProblemDetails
 from service.errors import PROBLEM_JSON, ProblemError, field_error
 from service.jobs import JobManager
-from service.planning import read_plan_request
-from service.routes.plan import REQUEST_BODY
+from service.planning import read_job_request
+from service.routes.mapf import MAPF_BODY_SCHEMA
+from service.routes.plan import REQUEST_BODY_SCHEMA
 from service.store import JobRecord, JobState
 
 router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
@@ -35,6 +36,25 @@ IdempotencyKey = Annotated[
     ),
 ]
 _PROBLEM = {"model": ProblemDetails, "content": {PROBLEM_JSON: {}}}
+
+
+def _either(*schemas: dict[str, Any]) -> dict[str, Any]:
+    """One body schema of several (their ``$defs`` merged): a plan or a MAPF request."""
+    defs: dict[str, Any] = {}
+    members = []
+    for schema in schemas:
+        schema = dict(schema)
+        defs.update(schema.pop("$defs", {}))
+        members.append(schema)
+    return {"anyOf": members, "$defs": defs}
+
+
+JOB_BODY = {
+    "requestBody": {
+        "required": True,
+        "content": {"application/json": {"schema": _either(REQUEST_BODY_SCHEMA, MAPF_BODY_SCHEMA)}},
+    }
+}
 
 
 async def jobs_manager(request: Request) -> JobManager:  # async: no threadpool hop per request
@@ -105,7 +125,7 @@ def job_response(record: JobRecord, status: int = 200, **headers: str) -> Respon
     response_model=Job,
     summary="Submit a planning job",
     operation_id="createJob",
-    openapi_extra=REQUEST_BODY,
+    openapi_extra=JOB_BODY,
     responses={
         202: {"description": "Accepted; the job is stored and queued.", "model": Job},
         422: _PROBLEM,
@@ -115,8 +135,8 @@ def job_response(record: JobRecord, status: int = 200, **headers: str) -> Respon
 async def submit_job(
     request: Request, manager: Manager, idempotency_key: IdempotencyKey = None
 ) -> Response:
-    """Store a plan request as a job and queue it; 202 with the job and its Location."""
-    body = await read_plan_request(request)  # the same strict parser as POST /v1/plan
+    """Store a plan (or MAPF) request as a job and queue it; 202 with the job and its Location."""
+    body = await read_job_request(request)  # the same strict parsers as /v1/plan and /v1/mapf
     record, created = await manager.submit(
         body.model_dump(mode="json"), parsed=body, idempotency_key=idempotency_key
     )

@@ -1,0 +1,50 @@
+"""``POST /v1/mapf``: conflict-free plans for many robots at once, now."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from fastapi import APIRouter, Request
+from pydantic_core import to_json
+from starlette.responses import Response
+
+from schemas.mapf import MapfResultModel, mapf_request_adapter
+from schemas.problems import ProblemDetails
+from service.mapf import mapf_now
+from service.planning import read_mapf_request
+
+router = APIRouter(prefix="/v1", tags=["planning"])
+
+ERRORS: dict[int | str, dict[str, Any]] = {
+    413: {"model": ProblemDetails, "description": "Request body over the byte limit."},
+    422: {
+        "model": ProblemDetails,
+        "description": "Invalid request (a robot's start or goal off the map, blocked or "
+        "shared: START_/GOAL_ codes naming agents.<i>), a limit exceeded, or no plan "
+        "(NO_VALID_PATH, TIMEOUT, LOCAL_MINIMUM).",
+    },
+    503: {"model": ProblemDetails, "description": "The worker died (WORKER_LOST); retry."},
+}
+
+MAPF_BODY_SCHEMA = mapf_request_adapter.json_schema(ref_template="#/components/schemas/{model}")
+MAPF_BODY = {
+    "requestBody": {
+        "required": True,
+        "content": {"application/json": {"schema": MAPF_BODY_SCHEMA}},
+    }
+}
+
+
+@router.post(
+    "/mapf",
+    response_model=MapfResultModel,
+    responses=ERRORS,
+    summary="Plan many robots at once",
+    operation_id="planMapf",
+    openapi_extra=MAPF_BODY,
+)
+async def mapf(request: Request) -> Response:
+    """Conflict-free paths for every robot, re-checked before they are returned (hard cap)."""
+    body = await read_mapf_request(request)
+    wire = await mapf_now(request.app.state, body)
+    return Response(to_json(wire, inf_nan_mode="null"), media_type="application/json")
