@@ -295,6 +295,22 @@ function draw() {
     }
   }
   for (const run of state.runs) {
+    const partial = run.partial?.path;
+    if (!partial) continue;
+    ctx.strokeStyle = run.colour;
+    ctx.lineWidth = 2;
+    ctx.setLineDash([6, 3]);
+    polyline(ctx, partial);
+    ctx.stroke();
+    ctx.setLineDash([]);
+    const [ex, ey] = toCanvas(partial[partial.length - 1]);
+    ctx.lineWidth = 2.5;
+    ctx.beginPath();
+    ctx.moveTo(ex - 5, ey - 5); ctx.lineTo(ex + 5, ey + 5);
+    ctx.moveTo(ex + 5, ey - 5); ctx.lineTo(ex - 5, ey + 5);
+    ctx.stroke();
+  }
+  for (const run of state.runs) {
     const path = run.result?.path;
     if (!path) continue;
     ctx.strokeStyle = run.colour;
@@ -706,6 +722,9 @@ function onEvent(run, event) {
 function settle(run, result, problem, jobState) {
   run.result = result || null;
   run.problem = problem || null;
+  // a failure's problem carries what the planner had (LOCAL_MINIMUM: the partial trajectory)
+  const body = problem?.body;
+  run.partial = !result && body && (body.path || body.convergence) ? body : null;
   run.jobState = jobState || run.jobState;
   run.phase = "done";
   renderTable();
@@ -733,6 +752,7 @@ function statusOf(run) {
 function notesOf(run) {
   const notes = [];
   if (run.problem) notes.push(run.problem.detail);
+  if (run.partial?.path) notes.push(`partial path drawn dashed (${fmt(run.partial.length, 2)} m until it stopped)`);
   const info = state.algorithms.find((a) => a.name === run.algorithm);
   if (info && run.result?.status === "SOLVED") {
     notes.push(info.any_angle ? "any-angle path" : "8-connected grid path");
@@ -776,7 +796,7 @@ function renderTable() {
     el("td", { class: "num", text: ok ? fmt(result.length) : "–" }),
     el("td", { class: "num", text: ok && result.turns != null ? String(result.turns) : "–" }),
     el("td", { class: "num", text: ok && result.optimality_gap != null ? `${result.optimality_gap >= 0 ? "+" : ""}${(100 * result.optimality_gap).toFixed(2)} %` : "–" }),
-    el("td", { class: "num", text: result ? fmt(result.planning_time_ms, 1) : "–" }),
+    el("td", { class: "num", text: fmt((result || run.partial)?.planning_time_ms, 1) }),
     el("td", { class: "num", text: iterations }),
     el("td", { class: `detail${run.problem ? " bad" : ""}`, text: done ? notesOf(run) : (run.live.length ? `iteration ${run.live[run.live.length - 1][0]}` : "") }),
     actions);
@@ -808,7 +828,7 @@ function schedulePlot() {
 }
 
 function seriesOf(run) {
-  const conv = run.result?.convergence;
+  const conv = run.result?.convergence || run.partial?.convergence;
   if (conv && Array.isArray(conv.iteration) && conv.iteration.length) {
     const walk = conv.best_walk_length;
     return conv.iteration.map((it, i) => [it, conv.best_length[i], walk ? walk[i] : null]);
@@ -829,6 +849,7 @@ function plot() {
   ctx.clearRect(0, 0, cssW, cssH);
   const series = state.runs.map((run) => ({ run, points: seriesOf(run) }));
   const values = [];
+  const flats = [];
   let maxIt = 1;
   let points = 0;
   for (const { run, points: pts } of series) {
@@ -837,9 +858,15 @@ function plot() {
       if (Number.isFinite(best)) { values.push(best); points += 1; }
       if (Number.isFinite(walk)) values.push(walk);
     }
-    if (!pts.length && run.result?.length != null) values.push(run.result.length);
+    if (pts.length && run.result?.length != null) values.push(run.result.length);
+    if (!pts.length && run.result?.length != null) flats.push(run.result.length);
     if (run.result?.optimal != null) values.push(run.result.optimal);
   }
+  // a flat line far above the others (a 1000 m reactive detour) would squash every curve:
+  // such lines are drawn at the top edge, marked off scale
+  const core = values.length ? values : flats;
+  const [cmin, cmax] = [Math.min(...core), Math.max(...core)];
+  for (const v of flats) if (v <= cmax + 2 * Math.max(cmax - cmin, 0.25 * cmax)) values.push(v);
   canvas.dataset.points = String(points);
   const left = 56, right = 12, top = 12, bottom = 30;
   const w = cssW - left - right;
@@ -900,13 +927,16 @@ function plot() {
     ctx.fillStyle = run.colour;
     if (!pts.length) { // no iterations: the final length as a flat reference line
       if (run.result?.length == null) continue;
+      const length = run.result.length;
+      const off = length > hi;
+      const y = off ? top + 1 : Y(length);
       ctx.setLineDash([8, 4]);
       ctx.lineWidth = 1.5;
-      ctx.beginPath(); ctx.moveTo(left, Y(run.result.length)); ctx.lineTo(left + w, Y(run.result.length)); ctx.stroke();
+      ctx.beginPath(); ctx.moveTo(left, y); ctx.lineTo(left + w, y); ctx.stroke();
       ctx.setLineDash([]);
       ctx.textAlign = "right";
-      ctx.textBaseline = "bottom";
-      ctx.fillText(`${run.algorithm} ${run.result.length.toFixed(3)}`, left + w - 2, Y(run.result.length) - 2);
+      ctx.textBaseline = off ? "top" : "bottom";
+      ctx.fillText(`${run.algorithm} ${length.toFixed(3)}${off ? " (off scale ↑)" : ""}`, left + w - 2, off ? y + 2 : y - 2);
       continue;
     }
     line(ctx, pts.map(([it, , walk]) => [it, walk]), X, Y, [3, 3], 1);

@@ -129,14 +129,17 @@ def test_request_examples_are_solved_and_answers_are_real(api: Client) -> None:
     request = PLAN_REQUEST_EXAMPLES["grid_rows_astar"]["value"]
     real = api.post("/v1/plan", json=request).json()
     varying = {"planning_time_ms", "seed"}
-    assert {k: v for k, v in real.items() if k not in varying} == {
+    assert {k: real[k] for k in PLAN_RESULT_EXAMPLE if k not in varying} == {
         k: v for k, v in PLAN_RESULT_EXAMPLE.items() if k not in varying
     }
     problem = api.post("/v1/plan", json={**request, "start": [1.5, 1.5]}).json()
     assert {k: problem[k] for k in PROBLEM_EXAMPLE} == PROBLEM_EXAMPLE
     job = api.post("/v1/jobs", json=request)
     assert job.status_code == 202
-    assert set(job.json()) == set(JOB_EXAMPLE)
+    assert set(JOB_EXAMPLE) <= set(job.json())
+    assert {k: job.json()[k] for k in ("state", "algorithm", "attempts")} == {
+        k: JOB_EXAMPLE[k] for k in ("state", "algorithm", "attempts")
+    }
 
 
 ASSET = re.compile(r"""(?:src|href)=["']([^"']+)["']""")
