@@ -24,6 +24,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 import time
 import uuid
 from collections.abc import Callable
@@ -58,6 +59,9 @@ class DaskBackend:
         self._client: Any = None  # Client
         self._keys: dict[str, str] = {}  # task_id → key of its newest submission
         self._listeners: dict[str, Callable[[Progress], None]] = {}
+        self._pids: dict[str, int] = {}  # task_id → worker process running it (reported)
+        self._workers: dict[str, int] = {}  # worker address → pid (refreshed every second)
+        self._watch: asyncio.Task[None] | None = None
         self._reapers: set[asyncio.Task[bool]] = set()
         self._closed = False
 
@@ -88,11 +92,16 @@ class DaskBackend:
         await self._client.register_plugin(WarmUp(self.warm))
         await self._client.wait_for_workers(1 if self.scheduler else self.workers)
         self._client.subscribe_topic(PROGRESS_TOPIC, self._on_event)
+        await self._refresh_workers()
+        self._watch = asyncio.get_running_loop().create_task(self._watch_workers())
 
     async def close(self) -> None:
         self._closed = True
         for reaper in list(self._reapers):
             reaper.cancel()
+        if self._watch is not None:
+            self._watch.cancel()
+            self._watch = None
         client, self._client = self._client, None
         if client is not None:
             for key in list(self._keys.values()):
@@ -109,7 +118,7 @@ class DaskBackend:
         client = self._client
         if client is None or self._closed or client.status != "running":
             return False
-        return bool(client.scheduler_info().get("workers"))
+        return bool(self._workers)
 
     # -- planning -------------------------------------------------------------------------
     async def run(
@@ -131,16 +140,30 @@ class DaskBackend:
             raise WorkerLost("the Dask worker running this task died") from exc
         except FutureCancelledError as exc:
             raise WorkerLost("the task was cancelled on the cluster", suspect=False) from exc
-        except asyncio.CancelledError:
-            with contextlib.suppress(Exception):
-                await asyncio.shield(Event(cancel_event_name(key), client=client).set())
-            future.cancel()
+        except asyncio.CancelledError:  # the caller gave up: stop the planner, drop the task
+            asyncio.ensure_future(self._abandon(client, key, future))
             raise
         finally:
             if self._keys.get(task.task_id) == key:
                 del self._keys[task.task_id]
                 self._listeners.pop(task.task_id, None)
+                self._pids.pop(task.task_id, None)
             future.release()
+
+    @property
+    def pids(self) -> list[int]:
+        """Worker processes of the cluster, as the scheduler knows them."""
+        return [] if self._closed else sorted(self._workers.values())
+
+    def pid_of(self, task_id: str) -> int | None:
+        """The worker process running ``task_id``, once its task has reported in."""
+        return self._pids.get(task_id)
+
+    @staticmethod
+    async def _abandon(client: Any, key: str, future: Any) -> None:
+        with contextlib.suppress(Exception):
+            await Event(cancel_event_name(key), client=client).set()
+            await future.cancel()
 
     def cancel(self, task_id: str) -> None:
         """Set the task's cancel event (no-op for unknown or finished tasks)."""
@@ -183,14 +206,37 @@ class DaskBackend:
         return True
 
     # -- internals ------------------------------------------------------------------------
+    async def _refresh_workers(self) -> None:
+        """The scheduler's worker list (an asynchronous client caches no per-worker info)."""
+        identity = await self.client.scheduler.identity(n_workers=-1)
+        addresses = set(identity.get("workers", {}))
+        known = {a: pid for a, pid in self._workers.items() if a in addresses}
+        new = sorted(addresses - set(known))
+        if new:  # a worker joined (or restarted): ask it for its pid, once
+            pids = await asyncio.wait_for(self.client.run(os.getpid, workers=new), 10)
+            known.update({a: int(pid) for a, pid in pids.items()})
+        self._workers = known
+
+    async def _watch_workers(self) -> None:
+        while not self._closed:
+            await asyncio.sleep(1.0)
+            try:
+                await self._refresh_workers()
+            except Exception:  # the scheduler is away: not healthy until it answers again
+                self._workers = {}
+
     def _on_event(self, event: tuple[float, dict[str, Any]]) -> None:
         _, message = event
-        task_id = message.get("task")
-        listener = self._listeners.get(str(task_id))
-        if listener is None or self._keys.get(str(task_id)) != message.get("key"):
+        task_id = str(message.get("task"))
+        if self._keys.get(task_id) != message.get("key"):
             return  # finished, or an older submission of a retried task
+        if message.get("pid"):
+            self._pids[task_id] = int(message["pid"])
+        listener = self._listeners.get(task_id)
+        if listener is None:
+            return
         try:
-            for iteration, best_length, elapsed_ms in message["batch"]:
+            for iteration, best_length, elapsed_ms in message.get("batch", ()):
                 listener(Progress(int(iteration), best_length, float(elapsed_ms)))
         except Exception:
             log.exception("progress listener of task %s failed", task_id)

@@ -12,6 +12,7 @@ Imported by the workers (tasks refer to ``execute`` by module path), so it impor
 
 from __future__ import annotations
 
+import os
 import time
 from typing import Any
 
@@ -61,7 +62,8 @@ def execute(task: Task, key: str) -> PlanResult:
 
     def flush() -> None:
         if batch:
-            worker.log_event(PROGRESS_TOPIC, {"task": task.task_id, "key": key, "batch": batch})
+            message = {"task": task.task_id, "key": key, "pid": os.getpid(), "batch": batch}
+            worker.log_event(PROGRESS_TOPIC, message)
             batch.clear()
 
     def progress(p: Any) -> None:
@@ -72,6 +74,8 @@ def execute(task: Task, key: str) -> PlanResult:
             flush()
 
     budget = Budget(task.time_limit_s, stop=stop, progress=progress if task.progress else None)
+    if task.progress:  # who runs it, at once (crash triage and tests find the process)
+        worker.log_event(PROGRESS_TOPIC, {"task": task.task_id, "key": key, "pid": os.getpid()})
     try:
         return run(
             task.algorithm,

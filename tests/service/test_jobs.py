@@ -1,5 +1,6 @@
-"""Jobs through the real app, its real process pool (2 workers) and a real store: every test
-runs on a SQLite file and on a throwaway PostgreSQL database.
+"""Jobs through the real app, its real backend (2 workers) and a real store: every test runs on
+the local pool with a SQLite file, on the local pool with a throwaway PostgreSQL database, and
+on a Dask LocalCluster (2 worker processes) with a SQLite file.
 
 One server for the module; tests that need another limit (queue length, TTL) change the live
 manager's attribute for their duration and restore it.
@@ -48,7 +49,7 @@ def long_request(time_limit_s: float, **fields: Any) -> dict[str, Any]:
     return body
 
 
-@pytest.fixture(scope="module", params=["sqlite", "postgres"])
+@pytest.fixture(scope="module", params=["sqlite", "postgres", "dask"])
 def server(
     request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
 ) -> Iterator[LiveServer]:
@@ -57,6 +58,8 @@ def server(
     if request.param == "postgres":
         cluster = request.getfixturevalue("postgres_cluster")
         store = {"store": "postgres", "postgres_url": new_database(cluster)}
+    if request.param == "dask":
+        store["backend"] = "dask"
     settings = make_settings(
         **store,
         max_queue=256,
@@ -436,6 +439,8 @@ def test_a_job_past_its_hard_cap_fails_with_timeout_and_its_worker_is_reaped(
     killed and the pool rebuilt, so the next job runs."""
     jobs = manager(server)
     backend = server.app.state.backend
+    if not hasattr(backend, "_generation"):
+        pytest.skip("the local pool's rebuild; Dask's reaping: test_backend_dask.py")
     monkeypatch.setattr(jobs, "hard_cap_grace_s", -1.5)  # cap = 2 s - 1.5 s
     monkeypatch.setattr(backend, "cancel", lambda task_id: None)
     generation = backend._generation
@@ -517,17 +522,22 @@ def test_a_job_whose_worker_dies_twice_fails_with_worker_lost(
 ) -> None:
     victim = submit(api, long_request(30.0))
     bystander = submit(api, long_request(30.0))  # on the other worker, both times
+    dask = server.app.state.settings.backend == "dask"
     for attempt in (1, 2):
         wait_attempt(api, victim["id"], attempt)
-        wait_attempt(api, bystander["id"], attempt)
+        wait_attempt(api, bystander["id"], 1 if dask else attempt)
         kill_worker_of(server, victim["id"])
         assert api.get("/livez").status_code == 200
     done = wait_for(api, victim["id"])
     assert done["state"] == "failed" and done["error"]["code"] == "WORKER_LOST"
     assert done["attempts"] == 2 and done["result"] is None
-    # The bystander's process was only terminated by the broken pool: resubmitted each time,
-    # never counted as a death, so it runs a third time (and is cancelled here to save time).
-    wait_attempt(api, bystander["id"], 3)
+    if server.app.state.settings.backend == "dask":
+        # A Dask worker dies alone: the bystander on the other worker never noticed.
+        assert api.get(f"/v1/jobs/{bystander['id']}").json()["attempts"] == 1
+    else:
+        # The bystander's process was only terminated by the broken pool: resubmitted each
+        # time, never counted as a death, so it runs a third time (cancelled here to save time).
+        wait_attempt(api, bystander["id"], 3)
     api.post(f"/v1/jobs/{bystander['id']}/cancel")
     assert wait_for(api, bystander["id"])["state"] == "cancelled"
     # The pool works again afterwards.
