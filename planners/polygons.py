@@ -91,6 +91,33 @@ class PolygonEnv:
         shapely.prepare(geom)
         return geom
 
+    @cached_property
+    def components(self) -> tuple[list[shapely.Geometry], np.ndarray]:
+        """The free region's polygons and a connected-component label per polygon: parts that
+        touch (e.g. at a vertex shared by two obstacles) are connected."""
+        parts = list(getattr(self.free, "geoms", [self.free]))
+        root = list(range(len(parts)))
+
+        def find(i: int) -> int:
+            while root[i] != i:
+                root[i] = root[root[i]]
+                i = root[i]
+            return i
+
+        if len(parts) > 1:
+            tree = shapely.STRtree(parts)
+            tol = TOLERANCE * self.scale
+            left, right = tree.query(parts, predicate="dwithin", distance=tol)
+            for i, j in zip(left.tolist(), right.tolist(), strict=True):
+                root[find(i)] = find(j)
+        return parts, np.array([find(i) for i in range(len(parts))], dtype=np.int64)
+
+    def component_labels(self, point: tuple[float, float]) -> set[int]:
+        """Labels of the components whose closure holds ``point`` (empty if none)."""
+        parts, labels = self.components
+        dist = shapely.distance(parts, Point(point))
+        return {int(v) for v in labels[dist <= TOLERANCE * self.scale]}
+
     @property
     def extent(self) -> tuple[float, float, float, float]:
         xmin, ymin, xmax, ymax = self.boundary.bounds

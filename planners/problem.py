@@ -210,6 +210,14 @@ class PlanResult:
     extras: dict[str, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     message: str = ""
+    # Route members (planners.fleet.route): poses (N, 3) x, y, yaw; per-leg metrics; whether
+    # the path ends at the requested goal and how far from it; the wire outputs asked for.
+    poses: np.ndarray | None = None
+    legs: list[dict[str, Any]] | None = None
+    goal_reached: bool | None = None
+    goal_distance: float | None = None
+    nav_path: dict[str, Any] | None = None
+    vda5050: dict[str, Any] | None = None
 
     @property
     def solved(self) -> bool:

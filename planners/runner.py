@@ -12,8 +12,6 @@ from dataclasses import replace
 from typing import Any
 
 import numpy as np
-import shapely
-from shapely.geometry import Point
 
 from planners import metrics
 from planners.convert import grid_to_polygons, rasterise
@@ -78,28 +76,9 @@ def reachable(env: GridEnv | PolygonEnv, problem: Problem) -> bool:
         labels = env.components(problem.motion)
         a, b = env.cell_of(problem.start), env.cell_of(problem.goal)
         return a is not None and b is not None and labels[a] != 0 and labels[a] == labels[b]
-    parts = list(getattr(env.free, "geoms", [env.free]))
-    if len(parts) == 1:
+    if len(env.components[0]) == 1:
         return True
-    # Parts that touch (e.g. at a vertex shared by two obstacles) are connected.
-    tol = 1e-9 * env.scale
-    root = list(range(len(parts)))
-
-    def find(i: int) -> int:
-        while root[i] != i:
-            root[i] = root[root[i]]
-            i = root[i]
-        return i
-
-    tree = shapely.STRtree(parts)
-    left, right = tree.query(parts, predicate="dwithin", distance=tol)
-    for i, j in zip(left.tolist(), right.tolist(), strict=True):
-        root[find(i)] = find(j)
-    dist_s = shapely.distance(parts, Point(problem.start))
-    dist_g = shapely.distance(parts, Point(problem.goal))
-    starts = {find(int(i)) for i in np.flatnonzero(dist_s <= tol)}
-    goals = {find(int(i)) for i in np.flatnonzero(dist_g <= tol)}
-    return bool(starts & goals)
+    return bool(env.component_labels(problem.start) & env.component_labels(problem.goal))
 
 
 def stitch(

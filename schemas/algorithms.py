@@ -47,6 +47,8 @@ class Limits(BaseModel):
     max_job_time_s: float
     max_queue: int
     job_ttl_s: float
+    max_waypoints: int
+    max_output_poses: int
 
 
 class AlgorithmsResponse(BaseModel):

@@ -21,6 +21,16 @@ Point = Annotated[
     tuple[Coordinate, Coordinate], Field(description="A world point [x, y] in metres.")
 ]
 
+PointOrPose = Annotated[
+    tuple[Coordinate, ...],
+    Field(
+        min_length=2,
+        max_length=3,
+        description="A world point [x, y] in metres, optionally with a yaw [x, y, yaw] "
+        "(radians, counter-clockwise from +x).",
+    ),
+]
+
 
 def exact_int(value: Any) -> Any:
     """Before-validator of integer literals (``Literal[4, 8]``): no booleans, no 8.0."""

@@ -177,6 +177,20 @@ PLAN_RESULT_EXAMPLE: dict[str, Any] = {
     "extras": {},
     "warnings": [],
     "message": "",
+    "poses": [
+        [0.5, 2.5, 0.0],
+        [1.5, 2.5, 0.0],
+        [2.5, 2.5, 0.0],
+        [3.5, 2.5, -1.5707963267948966],
+        [3.5, 1.5, -1.5707963267948966],
+        [3.5, 0.5, 0.0],
+        [4.5, 0.5, 0.0],
+    ],
+    "legs": [{"start": [0.5, 2.5], "goal": [4.5, 0.5], "length": 6.0, "turns": 2}],
+    "goal_reached": True,
+    "goal_distance": 0.0,
+    "nav_path": None,
+    "vda5050": None,
 }
 
 # The app's answer to that request with "start": [1.5, 1.5] (inside the wall).

@@ -16,10 +16,11 @@ from pydantic import BeforeValidator, ConfigDict, Field, TypeAdapter, create_mod
 
 from planners.params import specs
 from planners.registry import REGISTRY
-from schemas.common import Point, RequestModel, exact_int
+from schemas.common import Point, PointOrPose, RequestModel, exact_int
 from schemas.maps import Map
 
 SEED_MAX = 2**63 - 1
+MAX_WAYPOINTS = 10_000  # shape bound; the service's PLANNER_MAX_WAYPOINTS is the real limit
 
 
 class ParamsModel(RequestModel):
@@ -70,8 +71,8 @@ class RequestBase(RequestModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, frozen=True)
 
     map: Map
-    start: Point
-    goal: Point
+    start: PointOrPose
+    goal: PointOrPose
     algorithm: str
     params: ParamsModel
     robot_radius: float = Field(
@@ -115,6 +116,38 @@ class RequestBase(RequestModel):
         default=False,
         strict=True,
         description="Return the planner's potential field / environment matrix (fdt*).",
+    )
+    goal_tolerance: float = Field(
+        default=0.0,
+        strict=True,
+        ge=0,
+        le=1e6,
+        description="Metres: an occupied or unreachable goal is replaced by the nearest "
+        "reachable free point within this distance (goal_reached false).",
+    )
+    waypoints: list[Point] = Field(
+        default_factory=list,
+        max_length=MAX_WAYPOINTS,
+        description="Via points [[x, y], ...] the path passes through in order (one leg each).",
+    )
+    output: list[Literal["nav_path", "vda5050"]] = Field(
+        default_factory=list,
+        max_length=2,
+        description="Extra path forms: a nav_msgs/Path ('nav_path') and the nodes and edges "
+        "of a VDA 5050 2.x order ('vda5050').",
+    )
+    pose_spacing: float | None = Field(
+        default=None,
+        strict=True,
+        gt=0,
+        le=1e6,
+        description="Largest distance (m) between nav_path poses; default the map resolution.",
+    )
+    frame_id: str = Field(
+        default="map",
+        min_length=1,
+        max_length=256,
+        description="frame_id of nav_path and mapId of the vda5050 nodes.",
     )
 
 

@@ -30,6 +30,15 @@ class ConvergenceModel(BaseModel):
     elapsed_ms: list[float | None]
 
 
+class LegModel(BaseModel):
+    """One leg of a route: from the start or a waypoint to the next waypoint or the goal."""
+
+    start: Point
+    goal: Point
+    length: float
+    turns: int
+
+
 class PlanResultModel(BaseModel):
     """A planner's result: the path with its metrics, history and the effective inputs."""
 
@@ -60,3 +69,21 @@ class PlanResultModel(BaseModel):
     extras: dict[str, Any] = Field(default_factory=dict, description="Planner-specific data.")
     warnings: list[str] = Field(default_factory=list)
     message: str = ""
+    poses: list[tuple[float, float, float]] | None = Field(
+        default=None, description="[x, y, yaw] per path point; yaw of the segment leaving it."
+    )
+    legs: list[LegModel] | None = Field(
+        default=None, description="One entry per leg (start -> waypoints -> goal)."
+    )
+    goal_reached: bool | None = Field(
+        default=None, description="False when goal_tolerance replaced the goal."
+    )
+    goal_distance: float | None = Field(
+        default=None, description="Metres from the path's end to the requested goal."
+    )
+    nav_path: dict[str, Any] | None = Field(
+        default=None, description="nav_msgs/Path (with output: ['nav_path'])."
+    )
+    vda5050: dict[str, Any] | None = Field(
+        default=None, description="VDA 5050 order nodes and edges (with output: ['vda5050'])."
+    )

@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from planners.fleet.route import Route
 from planners.grid import GridEnv
 from planners.maps import parse_movingai, parse_occupancy_grid, parse_ros_map, quaternion_yaw
 from planners.polygons import PolygonEnv
@@ -78,6 +79,12 @@ def check_limits(request: RequestBase, settings: Settings, *, time_cap_s: float)
                 f"ants x iterations = {ants} x {iterations} = {ants * iterations}; the limit is "
                 f"{settings.max_ants_x_iterations} (PLANNER_MAX_ANTS_X_ITERATIONS).",
             )
+    if len(request.waypoints) > settings.max_waypoints:
+        raise limit_exceeded(
+            "waypoints",
+            f"The request has {len(request.waypoints)} waypoints; the limit is "
+            f"{settings.max_waypoints} (PLANNER_MAX_WAYPOINTS).",
+        )
     if request.time_limit_s is not None and request.time_limit_s > time_cap_s:
         raise limit_exceeded(
             "time_limit_s",
@@ -147,8 +154,8 @@ def to_problem(request: RequestBase, *, max_grid_cells: int | None = None) -> Pr
         raise TypeError("a registered map is resolved by service.maps, not built here")
     return Problem(
         map_env(request.map, max_grid_cells=max_grid_cells),
-        request.start,
-        request.goal,
+        (request.start[0], request.start[1]),
+        (request.goal[0], request.goal[1]),
         robot_radius=request.robot_radius,
         motion=Motion(request.connectivity, request.allow_corner_cutting),
         raster_resolution=request.raster_resolution,
@@ -169,6 +176,20 @@ def to_task(
         time_limit_s=request.time_limit_s or time_cap_s,
         compare_optimal=request.compare_optimal,
         max_cells=settings.max_raster_cells,
+        route=to_route(request, settings),
+    )
+
+
+def to_route(request: RequestBase, settings: Settings) -> Route:
+    """The request's via points, goal tolerance, goal yaw and outputs."""
+    return Route(
+        waypoints=tuple(request.waypoints),
+        goal_tolerance=request.goal_tolerance,
+        goal_yaw=request.goal[2] if len(request.goal) > 2 else None,
+        outputs=tuple(dict.fromkeys(request.output)),
+        pose_spacing=request.pose_spacing,
+        frame_id=request.frame_id,
+        max_output_poses=settings.max_output_poses,
     )
 
 
@@ -251,6 +272,12 @@ def result_to_wire(result: PlanResult, *, include_field: bool = False) -> dict[s
         "extras": jsonable(extras),
         "warnings": [str(w) for w in result.warnings],
         "message": result.message,
+        "poses": None if result.poses is None else jsonable(result.poses),
+        "legs": jsonable(result.legs),
+        "goal_reached": result.goal_reached,
+        "goal_distance": jsonable(result.goal_distance),
+        "nav_path": result.nav_path,
+        "vda5050": result.vda5050,
     }
 
 
@@ -266,6 +293,7 @@ PROBLEM_MEMBERS = (
     "seed",
     "params",
     "extras",
+    "poses",
 )
 
 

@@ -71,6 +71,10 @@ class Settings(BaseSettings):
         ge=1,
         description="Robots x free cells of a MAPF request (its distance tables).",
     )
+    max_waypoints: int = Field(default=32, ge=0, description="Via points of one plan request.")
+    max_output_poses: int = Field(
+        default=100_000, ge=2, description="Poses of one nav_path (path length / pose_spacing)."
+    )
     sync_time_limit_s: float = Field(
         default=30.0, gt=0, description="Largest (and default) time_limit_s of POST /v1/plan."
     )

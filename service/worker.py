@@ -20,11 +20,12 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
+from planners.fleet.route import Route, plan_route
 from planners.grid import GridEnv
 from planners.mapf import runner as mapf_runner
 from planners.mapf.instance import MapfProblem, MapfResult
 from planners.problem import Budget, PlanResult, Problem, Progress
-from planners.runner import run, warm_up
+from planners.runner import warm_up
 
 PROGRESS_INTERVAL_S = 0.05  # at most ~20 progress messages (batches) per second per task
 
@@ -43,6 +44,7 @@ class Task:
     max_cells: int | None = None
     slot: int = -1  # cancel-flag slot, assigned by the backend on submission
     progress: bool = True  # send progress reports (False when nobody listens: POST /v1/plan)
+    route: Route | None = None  # via points, goal tolerance, yaw and outputs
 
 
 @dataclass(frozen=True)
@@ -111,17 +113,23 @@ def execute(task: AnyTask) -> AnyResult:
     try:
         if isinstance(task, MapfTask):
             return _solve_mapf(task, budget)
-        return run(
-            task.algorithm,
-            task.problem,
-            task.params,
-            seed=task.seed,
-            budget=budget,
-            compare_optimal=task.compare_optimal,
-            max_cells=task.max_cells,
-        )
+        return plan_task(task, budget)
     finally:
         sender.flush()
+
+
+def plan_task(task: Task, budget: Budget) -> PlanResult:
+    """What every backend runs for a task, once it has built the task's budget."""
+    return plan_route(
+        task.algorithm,
+        task.problem,
+        task.params,
+        route=task.route,
+        seed=task.seed,
+        budget=budget,
+        compare_optimal=task.compare_optimal,
+        max_cells=task.max_cells,
+    )
 
 
 def _solve_mapf(task: MapfTask, budget: Budget) -> MapfResult:

@@ -20,8 +20,8 @@ from distributed import Event, get_worker
 from distributed.diagnostics.plugin import WorkerPlugin
 
 from planners.problem import Budget, PlanResult
-from planners.runner import run, warm_up
-from service.worker import PROGRESS_INTERVAL_S, Task
+from planners.runner import warm_up
+from service.worker import PROGRESS_INTERVAL_S, Task, plan_task
 
 PROGRESS_TOPIC = "planner-progress"
 CANCEL_POLL_S = 0.1
@@ -77,14 +77,6 @@ def execute(task: Task, key: str) -> PlanResult:
     if task.progress:  # who runs it, at once (crash triage and tests find the process)
         worker.log_event(PROGRESS_TOPIC, {"task": task.task_id, "key": key, "pid": os.getpid()})
     try:
-        return run(
-            task.algorithm,
-            task.problem,
-            task.params,
-            seed=task.seed,
-            budget=budget,
-            compare_optimal=task.compare_optimal,
-            max_cells=task.max_cells,
-        )
+        return plan_task(task, budget)
     finally:
         flush()

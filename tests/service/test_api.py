@@ -293,8 +293,8 @@ BAD_REQUESTS: list[tuple[str, Any, int, str, str | None]] = [
         "start.0",
     ),
     (
-        "point with 3 coordinates",
-        grid_request(start=[0.5, 0.5, 0]),
+        "point with 4 coordinates (x, y, yaw at most)",
+        grid_request(start=[0.5, 0.5, 0, 0]),
         422,
         "VALIDATION_ERROR",
         "start",
