@@ -1,9 +1,10 @@
-"""OpenAPI examples: one plan request per map kind and per planner family, and answers.
+"""OpenAPI examples: one plan request per map kind and per planner family, MAPF requests, and
+answers.
 
 Each request example is a real request: ``tests/service/test_docs.py`` validates every example
-against the published schema (jsonschema) and sends every request example to the running app,
-which must answer ``SOLVED``. The ``astar`` result example is the app's real answer to the first
-request (the test compares them, except for the timing).
+against the published schema (jsonschema) and sends every request example to the running app
+(``POST /v1/plan``, ``POST /v1/mapf``), which must answer ``SOLVED``. The ``astar`` result example
+is the app's real answer to the first request (the test compares them, except for the timing).
 """
 
 from __future__ import annotations
@@ -156,6 +157,39 @@ PLAN_REQUEST_EXAMPLES: dict[str, dict[str, Any]] = {
     },
 }
 
+# POST /v1/mapf (and POST /v1/jobs): many robots on one grid, conflict-free.
+_MAPF_GRID = {
+    "kind": "grid",
+    "resolution": 1.0,
+    "origin": [0, 0],
+    "rows": ["......", ".#..#.", "......", ".#..#.", "......"],
+}
+_MAPF_AGENTS = [
+    {"id": "r1", "start": [0.5, 4.5], "goal": [5.5, 0.5]},
+    {"id": "r2", "start": [5.5, 4.5], "goal": [0.5, 0.5]},
+    {"id": "r3", "start": [2.5, 2.5], "goal": [3.5, 2.5]},
+]
+MAPF_REQUEST_EXAMPLES: dict[str, dict[str, Any]] = {
+    "mapf_lacam": {
+        "summary": "MAPF · three robots, the default solver (lacam)",
+        "description": "World points are snapped to the cells containing them; the result "
+        "has one cell and point per time step for every robot.",
+        "value": {"map": _MAPF_GRID, "agents": _MAPF_AGENTS, "seed": 1},
+    },
+    "mapf_cbs": {
+        "summary": "MAPF · the same robots, optimal sum of costs (cbs)",
+        "description": "Conflict-based search: optimal for the objective, exponential in "
+        "the worst case.",
+        "value": {
+            "map": _MAPF_GRID,
+            "agents": _MAPF_AGENTS,
+            "algorithm": "cbs",
+            "objective": "sum_of_costs",
+            "time_limit_s": 10,
+        },
+    },
+}
+
 # The app's answer to PLAN_REQUEST_EXAMPLES["grid_rows_astar"] (planning time aside).
 PLAN_RESULT_EXAMPLE: dict[str, Any] = {
     "status": "SOLVED",
@@ -228,6 +262,6 @@ JOB_EXAMPLE: dict[str, Any] = {
 }
 
 
-def openapi_request_examples() -> dict[str, dict[str, Any]]:
-    """The request examples as an OpenAPI ``examples`` map."""
-    return {name: dict(example) for name, example in PLAN_REQUEST_EXAMPLES.items()}
+def openapi_request_examples(*groups: dict[str, dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Request examples as an OpenAPI ``examples`` map (copies)."""
+    return {name: dict(example) for group in groups for name, example in group.items()}

@@ -121,8 +121,12 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
     return app.openapi_schema
 
 
-# operationId -> where its examples go: request examples, and answers per status code
-_PLAN_BODY = ("createJob", "plan")
+# operationId -> its request examples (a job takes either body)
+_BODY_EXAMPLES = {
+    "plan": (examples.PLAN_REQUEST_EXAMPLES,),
+    "planMapf": (examples.MAPF_REQUEST_EXAMPLES,),
+    "createJob": (examples.PLAN_REQUEST_EXAMPLES, examples.MAPF_REQUEST_EXAMPLES),
+}
 
 
 def _add_examples(schema: dict[str, Any]) -> None:
@@ -131,12 +135,12 @@ def _add_examples(schema: dict[str, Any]) -> None:
         for operation in path.values():
             op = operation.get("operationId")
             responses = operation.get("responses", {})
-            if op in _PLAN_BODY:
+            if op in _BODY_EXAMPLES:
                 body = operation.get("requestBody", {}).get("content", {}).get("application/json")
                 if body is not None:
-                    body["examples"] = examples.openapi_request_examples()
+                    body["examples"] = examples.openapi_request_examples(*_BODY_EXAMPLES[op])
                 problem = responses.get("422", {}).get("content", {}).get(PROBLEM_JSON)
-                if problem is not None:
+                if problem is not None and op in ("plan", "createJob"):
                     problem["examples"] = {
                         "start_occupied": {
                             "summary": "Start inside an obstacle",

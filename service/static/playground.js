@@ -710,6 +710,7 @@ function onEvent(run, event) {
     if (!TERMINAL.has(data.state)) renderTable();
   } else if (event.kind === "progress" && data) {
     run.live.push([data.iteration, data.best_length, data.best_walk_length ?? null]);
+    run.progressEvents = (run.progressEvents || 0) + 1;
     schedulePlot();
   } else if (event.kind === "result" && data) {
     run.result = data; // a failed or cancelled job's error event follows
@@ -788,6 +789,7 @@ function renderTable() {
       "data-status": status,
       "data-length": ok ? String(result.length) : "",
       "data-job": run.jobId || "",
+      "data-progress-events": String(run.progressEvents || 0),
       class: done && !ok ? "failed" : "",
     },
     el("td", {}, swatch),

@@ -89,6 +89,8 @@ def test_compare_two_algorithms_on_an_example(page: Page, server: str) -> None:
         assert float(length) == answer["length"], algorithm
     # the grid optimum of this map is 37.8995 (tests/data/aco_grids/README.md)
     assert abs(float(shown["astar"][1]) - 37.8995) < 1e-4
+    hybrid = tab.locator("[data-testid=result-row][data-algorithm=aco_hybrid]")
+    assert int(hybrid.get_attribute("data-progress-events")) >= 1  # SSE progress was read
     plot = tab.get_by_test_id("convergence-plot")
     assert int(plot.get_attribute("data-points")) >= 1  # aco_hybrid's iterations
     assert coloured_pixels(tab, "convergence-plot", "aco_hybrid") > 50
@@ -177,6 +179,23 @@ def test_upload_click_and_paint_use_the_service_coordinates(page: Page, server: 
     assert row.get_attribute("data-status") == "SOLVED"
     assert float(row.get_attribute("data-length")) == answer["length"]
     assert answer["length"] > 7.0 + 4  # it goes round the wall's open bottom end
+    watch.assert_clean()
+
+
+def test_swagger_try_it_out_runs_an_example(page: Page, server: str) -> None:
+    tab, watch = page
+    tab.goto(f"{server}/docs#/planning/plan")
+    block = tab.locator("#operations-planning-plan")
+    block.wait_for(timeout=TIMEOUT_MS)
+    if not block.locator(".try-out").count() or not block.locator(".execute").count():
+        block.locator(".opblock-summary").click()
+    body = block.locator(".opblock-section-request-body")
+    body.locator(".examples-select select").select_option("polygons_visibility_graph")
+    block.locator(".execute").click()
+    status = block.locator(".live-responses-table tbody .response-col_status").first
+    status.wait_for(timeout=TIMEOUT_MS)
+    assert status.inner_text().strip() == "200"
+    assert '"SOLVED"' in block.locator(".live-responses-table").inner_text()
     watch.assert_clean()
 
 

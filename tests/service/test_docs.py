@@ -18,6 +18,7 @@ from httpx import Client
 from planners.registry import REGISTRY
 from schemas.examples import (
     JOB_EXAMPLE,
+    MAPF_REQUEST_EXAMPLES,
     PLAN_REQUEST_EXAMPLES,
     PLAN_RESULT_EXAMPLE,
     PROBLEM_EXAMPLE,
@@ -26,6 +27,7 @@ from schemas.examples import (
 STATIC = Path(__file__).resolve().parents[2] / "service" / "static"
 CORE_OPERATIONS = {
     ("post", "/v1/plan"): "plan",
+    ("post", "/v1/mapf"): "planMapf",
     ("get", "/v1/algorithms"): "listAlgorithms",
     ("post", "/v1/jobs"): "createJob",
     ("get", "/v1/jobs"): "listJobs",
@@ -85,24 +87,33 @@ def test_request_examples_cover_every_map_kind_and_planner_family(spec: dict[str
 
     covered = {family(v["algorithm"]) for v in values}
     assert {family(name) for name in REGISTRY} <= covered
-    for op in ("plan", "createJob"):
+    expected = {
+        "plan": PLAN_REQUEST_EXAMPLES,
+        "planMapf": MAPF_REQUEST_EXAMPLES,
+        "createJob": {**PLAN_REQUEST_EXAMPLES, **MAPF_REQUEST_EXAMPLES},
+    }
+    for op, wanted in expected.items():
         (operation,) = [o for o in operations(spec).values() if o["operationId"] == op]
         published = operation["requestBody"]["content"]["application/json"]["examples"]
         assert {k: e["value"] for k, e in published.items()} == {
-            k: e["value"] for k, e in PLAN_REQUEST_EXAMPLES.items()
-        }
+            k: e["value"] for k, e in wanted.items()
+        }, op
         assert all(e["summary"] for e in published.values())
 
 
 def test_examples_validate_against_the_schema(spec: dict[str, Any]) -> None:
     ops = {op["operationId"]: op for op in operations(spec).values()}
-    for op in ("plan", "createJob"):
-        operation = ops[op]
-        body = operation["requestBody"]["content"]["application/json"]
+    for op in ("plan", "planMapf", "createJob"):
+        body = ops[op]["requestBody"]["content"]["application/json"]
         check = validator(spec, body["schema"])
         for name, example in body["examples"].items():
             errors = [e.message for e in check.iter_errors(example["value"])]
             assert not errors, (op, name, errors)
+        mapf = dict(MAPF_REQUEST_EXAMPLES["mapf_lacam"]["value"])
+        assert not check.is_valid({**mapf, "agents": []}), op  # at least one robot
+    for op in ("plan", "createJob"):
+        operation = ops[op]
+        check = validator(spec, operation["requestBody"]["content"]["application/json"]["schema"])
         # the check can fail: an unknown algorithm, an extra field, a string for a number
         bad = dict(PLAN_REQUEST_EXAMPLES["grid_rows_astar"]["value"])
         for broken in ({**bad, "algorithm": "nope"}, {**bad, "speed": 1}, {**bad, "start": "0"}):
@@ -124,6 +135,10 @@ def test_examples_validate_against_the_schema(spec: dict[str, Any]) -> None:
 def test_request_examples_are_solved_and_answers_are_real(api: Client) -> None:
     for name, example in PLAN_REQUEST_EXAMPLES.items():
         response = api.post("/v1/plan", json=example["value"])
+        assert response.status_code == 200, (name, response.text)
+        assert response.json()["status"] == "SOLVED", name
+    for name, example in MAPF_REQUEST_EXAMPLES.items():
+        response = api.post("/v1/mapf", json=example["value"])
         assert response.status_code == 200, (name, response.text)
         assert response.json()["status"] == "SOLVED", name
     request = PLAN_REQUEST_EXAMPLES["grid_rows_astar"]["value"]
