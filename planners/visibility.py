@@ -262,9 +262,12 @@ def edge_index(edges: np.ndarray, tol: float) -> EdgeIndex:
 
 
 def _scratch(index: EdgeIndex) -> tuple[np.ndarray, np.ndarray]:
-    """Work arrays for the compiled tests: contact parameters and per-edge visit stamps."""
+    """Work arrays for the compiled tests: contact parameters and per-edge visit stamps (the
+    last slot: the current stamp; the one before: the edge that blocked the last segment)."""
     e = index[0].shape[0]
-    return np.empty(2 * e + 2), np.zeros(e + 1, dtype=np.int64)
+    stamp = np.zeros(e + 2, dtype=np.int64)
+    stamp[-2] = -1
+    return np.empty(2 * e + 2), stamp
 
 
 # -- compiled geometry ---------------------------------------------------------------------
@@ -427,6 +430,22 @@ def _contact(
 
 
 @njit(cache=True)
+def _crosses(
+    ax: float,
+    ay: float,
+    bx: float,
+    by: float,
+    edges: np.ndarray,
+    k: int,
+    tol: float,
+    ts: np.ndarray,
+) -> bool:
+    """Does segment a-b cross the interior of edge k transversally (so it is not free)?"""
+    dx, dy = bx - ax, by - ay
+    return _contact(ax, ay, dx, dy, np.sqrt(dx * dx + dy * dy), edges, k, tol, ts, 0) < 0
+
+
+@njit(cache=True)
 def _segment_free(
     ax: float,
     ay: float,
@@ -471,6 +490,7 @@ def _segment_free(
                 stamp[k] = mark
                 nb = _contact(ax, ay, dx, dy, length, edges, k, tol, ts, nb)
                 if nb < 0:
+                    stamp[-2] = k
                     return False
     if nb == 0 and (a_clear or b_clear):
         return True
@@ -493,15 +513,22 @@ def _segment_free(
     return True
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _tangent(
-    px: float, py: float, qx: float, qy: float, before: np.ndarray, after: np.ndarray, tol: float
+    px: float,
+    py: float,
+    qx: float,
+    qy: float,
+    before: np.ndarray,
+    after: np.ndarray,
+    k: int,
+    tol: float,
 ) -> bool:
-    """Both ring neighbours of corner p lie on one side of the line p-q (or within ``tol`` of
-    it). At a reflex corner this also means the segment leaves p into free space."""
+    """Both ring neighbours of corner k (at p) lie on one side of the line p-q (or within
+    ``tol`` of it). At a reflex corner this also means the segment leaves p into free space."""
     dx, dy = qx - px, qy - py
-    c1 = dx * (before[1] - py) - dy * (before[0] - px)
-    c2 = dx * (after[1] - py) - dy * (after[0] - px)
+    c1 = dx * (before[k, 1] - py) - dy * (before[k, 0] - px)
+    c2 = dx * (after[k, 1] - py) - dy * (after[k, 0] - px)
     if c1 * c2 >= 0.0:
         return True
     return bool(min(abs(c1), abs(c2)) <= tol * np.sqrt(dx * dx + dy * dy))
@@ -520,22 +547,29 @@ def _visible_pairs(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Pairs ``i0 <= i < i1``, ``i < j`` of corners that see each other, tangentially."""
     n = nodes.shape[0]
+    edges = index[0]
     tol = index[1][3]
+    ts, stamp = work
     out_i = []
     out_j = []
     for i in range(i0, i1):
         px, py = nodes[i, 0], nodes[i, 1]
+        blocker = -1
         for j in range(i + 1, n):
             qx, qy = nodes[j, 0], nodes[j, 1]
             if abs(qx - px) <= tol and abs(qy - py) <= tol:
                 continue
-            if tangent_only[i] and not _tangent(px, py, qx, qy, before[i], after[i], tol):
+            if tangent_only[i] and not _tangent(px, py, qx, qy, before, after, i, tol):
                 continue
-            if tangent_only[j] and not _tangent(qx, qy, px, py, before[j], after[j], tol):
+            if tangent_only[j] and not _tangent(qx, qy, px, py, before, after, j, tol):
                 continue
+            if blocker >= 0 and _crosses(px, py, qx, qy, edges, blocker, tol, ts):
+                continue  # the edge that blocked the last pair of i blocks this one too
             if _segment_free(px, py, qx, qy, tangent_only[i], tangent_only[j], index, work):
                 out_i.append(i)
                 out_j.append(j)
+            else:
+                blocker = stamp[-2]
     return np.array(out_i, dtype=np.int64), np.array(out_j, dtype=np.int64)
 
 
@@ -553,7 +587,10 @@ def _visible_from(
 ) -> np.ndarray:
     """Distance from the free point s to every corner it sees tangentially (inf elsewhere)."""
     n = nodes.shape[0]
+    edges = index[0]
     tol = index[1][3]
+    ts, stamp = work
+    blocker = -1
     dist = np.full(n, np.inf)
     for j in range(n):
         qx, qy = nodes[j, 0], nodes[j, 1]
@@ -561,10 +598,14 @@ def _visible_from(
         if d <= tol:
             dist[j] = d
             continue
-        if tangent_only[j] and not _tangent(qx, qy, sx, sy, before[j], after[j], tol):
+        if tangent_only[j] and not _tangent(qx, qy, sx, sy, before, after, j, tol):
+            continue
+        if blocker >= 0 and _crosses(sx, sy, qx, qy, edges, blocker, tol, ts):
             continue
         if _segment_free(sx, sy, qx, qy, s_clear, tangent_only[j], index, work):
             dist[j] = d
+        else:
+            blocker = stamp[-2]
     return dist
 
 

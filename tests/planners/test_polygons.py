@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+import shapely
 
 from planners.polygons import PolygonEnv
 from planners.problem import InvalidInput
@@ -112,3 +113,13 @@ def test_inflation_that_leaves_no_workspace_is_invalid() -> None:
     with pytest.raises(InvalidInput) as err:
         env.inflated(2.5)
     assert err.value.field == "robot_radius"
+
+
+@pytest.mark.parametrize("offset", [5.0, 2.0, 1.0])  # apart, overlapping, touching along an edge
+def test_obstacle_union_is_the_overlay_union(offset: float) -> None:
+    squares = [[[0, 0], [2, 0], [2, 2], [0, 2]], [[offset, 0], [offset + 2, 0], [offset + 2, 2]]]
+    env = PolygonEnv.from_spec(squares, bounds=[-1, -1, 10, 10])
+    expected = shapely.union_all(list(env.obstacles))
+    assert env.obstacle_union.symmetric_difference(expected).area == 0.0
+    assert env.obstacle_union.is_valid
+    assert env.free.area == pytest.approx(11 * 11 - expected.area)
