@@ -11,7 +11,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 
 import numpy as np
 
@@ -60,6 +60,46 @@ class Motion:
     allow_corner_cutting: bool = False
 
 
+T = TypeVar("T")
+
+
+class PreparedCache(Protocol):
+    """Structures derived from one map, kept by the caller between problems (planners keep
+    no state): the service's workers hold one per registered map (``service.worker``)."""
+
+    def get(self, key: tuple[Any, ...]) -> Any | None: ...
+
+    def put(self, key: tuple[Any, ...], value: Any) -> None: ...
+
+
+@dataclass(frozen=True)
+class Prepared:
+    """A ``PreparedCache`` seen from one derived environment: keys are prefixed by how the
+    problem's ``env`` was derived from the map (robot radius, map-kind conversion, ...)."""
+
+    cache: PreparedCache
+    prefix: tuple[Any, ...] = ()
+
+    def scoped(self, *key: Any) -> Prepared:
+        return Prepared(self.cache, (*self.prefix, *key))
+
+    def get(self, key: tuple[Any, ...], build: Callable[[], T]) -> T:
+        """The cached value of ``key``, else ``build()`` (kept unless it is a ``Status``: a
+        build the budget stopped is not a structure)."""
+        full = (*self.prefix, *key)
+        value = self.cache.get(full)
+        if value is None:
+            value = build()
+            if not isinstance(value, Status):
+                self.cache.put(full, value)
+        return value
+
+
+def prepared(problem: Problem, key: tuple[Any, ...], build: Callable[[], T]) -> T:
+    """``build()``, or its cached value when the problem's map has a prepared cache."""
+    return build() if problem.prepared is None else problem.prepared.get(key, build)
+
+
 @dataclass(frozen=True)
 class Problem:
     """An environment (grid or polygons), a start and a goal in world metres."""
@@ -71,6 +111,8 @@ class Problem:
     motion: Motion = field(default_factory=Motion)
     # Resolution used when a polygon map is rasterised for a grid planner.
     raster_resolution: float | None = None
+    # Structures already derived from this problem's env (a registered map), if any.
+    prepared: Prepared | None = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True)

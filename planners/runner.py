@@ -19,7 +19,7 @@ from planners.grid import GridEnv
 from planners.mapf import runner as mapf_runner
 from planners.params import as_dict, build_params
 from planners.polygons import PolygonEnv
-from planners.problem import Budget, InvalidInput, PlanResult, Problem, Status
+from planners.problem import Budget, InvalidInput, PlanResult, Problem, Status, prepared
 from planners.registry import REGISTRY, PlannerSpec
 
 DEFAULT_RASTER_CELLS = 200  # cells along the longer side when no raster resolution is given
@@ -73,7 +73,7 @@ def endpoint_status(env: GridEnv | PolygonEnv, problem: Problem) -> Status | Non
 def reachable(env: GridEnv | PolygonEnv, problem: Problem) -> bool:
     """Proof of connectivity between start and goal (components of free space)."""
     if isinstance(env, GridEnv):
-        labels = env.components(problem.motion)
+        labels = prepared(problem, ("components",), lambda: env.components(problem.motion))
         a, b = env.cell_of(problem.start), env.cell_of(problem.goal)
         return a is not None and b is not None and labels[a] != 0 and labels[a] == labels[b]
     if len(env.components[0]) == 1:
@@ -207,14 +207,28 @@ def _run_local(
         return result
 
     # Endpoints are judged on the map as given (inflated), then on the planner's own kind.
+    # On a registered map every derived environment is cached under how it was derived.
     given_kind = "grid" if isinstance(problem.env, GridEnv) else "polygons"
-    given = native_env(problem, given_kind, join_style=spec.join_style)
+    given_key = ("native", given_kind, problem.robot_radius, spec.join_style)
+    given = prepared(
+        problem, given_key, lambda: native_env(problem, given_kind, join_style=spec.join_style)
+    )
+    env_key: tuple[Any, ...] = given_key
     status = endpoint_status(given, problem)
     if status is None:
+        if spec.kind != given_kind:
+            res = problem.raster_resolution
+            env_key = ("native", spec.kind, problem.robot_radius, spec.join_style, res, max_cells)
         env = (
             given
             if spec.kind == given_kind
-            else native_env(problem, spec.kind, join_style=spec.join_style, max_cells=max_cells)
+            else prepared(
+                problem,
+                env_key,
+                lambda: native_env(
+                    problem, spec.kind, join_style=spec.join_style, max_cells=max_cells
+                ),
+            )
         )
         status = endpoint_status(env, problem)
         if status is not None and env is not given:
@@ -222,7 +236,8 @@ def _run_local(
             return finish(PlanResult(status, message=f"{status.value} {status_msg}"))
     if status is not None:
         return finish(PlanResult(status))
-    native = replace(problem, env=env, robot_radius=0.0)
+    scoped = None if problem.prepared is None else problem.prepared.scoped(*env_key)
+    native = replace(problem, env=env, robot_radius=0.0, prepared=scoped)
     unconnected = PlanResult(Status.NO_VALID_PATH, message="start and goal are not connected")
     # A complete search proves (dis)connection itself; the separate proof (a labelling of the
     # whole free space) would cost up to a third of its time on a 1000x1000 grid.

@@ -35,7 +35,7 @@ from numba import njit
 
 from planners.params import NoParams
 from planners.polygons import TOLERANCE, PolygonEnv
-from planners.problem import Budget, PlanResult, Problem, Status
+from planners.problem import Budget, PlanResult, Problem, Status, prepared
 
 # Pair tests per compiled call between two budget checks of the build.
 _PAIRS_PER_CHUNK = 200_000
@@ -140,7 +140,7 @@ def plan(
     env = problem.env
     if not isinstance(env, PolygonEnv):
         raise TypeError("visibility_graph plans on polygon maps (the runner converts grids)")
-    graph = build(env, budget=budget)
+    graph = prepared(problem, ("visibility_graph",), lambda: build(env, budget=budget))
     if isinstance(graph, Status):
         return PlanResult(graph, message="budget ran out while building the visibility graph")
     if (stop := budget.exhausted()) is not None:

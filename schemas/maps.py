@@ -9,9 +9,10 @@ lives once and names the offending row or polygon by index.
 
 from __future__ import annotations
 
+from datetime import datetime
 from typing import Annotated, Any, Literal, Self
 
-from pydantic import Discriminator, Field, Tag, model_validator
+from pydantic import BaseModel, Discriminator, Field, Tag, model_validator
 
 from schemas.common import Coordinate, Point, RequestModel, StrictInt
 
@@ -214,3 +215,30 @@ Map = Annotated[
     ),
 ]
 """A map's content or a registered map's id."""
+
+
+# -- the registry's answers ------------------------------------------------------------------
+class MapInfo(BaseModel):
+    """A registered map: ``POST /v1/maps`` answers it, ``GET /v1/maps`` lists it."""
+
+    id: str = Field(description="Content digest of the normalised map; GET /v1/maps/{id}.")
+    kind: Literal["grid", "polygons"] = Field(description="The normalised map's kind.")
+    width: int | None = Field(None, description="Grid: cells per row.")
+    height: int | None = Field(None, description="Grid: rows.")
+    resolution: float | None = Field(None, description="Grid: cell edge (m).")
+    origin: Point | None = Field(None, description="Grid: bottom-left corner (m).")
+    bounds: tuple[float, float, float, float] | None = Field(
+        None, description="Polygons: workspace [xmin, ymin, xmax, ymax]."
+    )
+    obstacles: int | None = Field(None, description="Polygons: obstacle count.")
+    bytes: int = Field(description="Size of the normalised map's JSON.")
+    created_at: datetime = Field(description="When it was first registered (UTC).")
+
+
+class MapList(BaseModel):
+    """One page of registered maps, newest first."""
+
+    items: list[MapInfo]
+    next_cursor: str | None = Field(
+        None, description="Pass as ?cursor= to get the next (older) page; null on the last."
+    )

@@ -12,7 +12,7 @@ import uuid
 from collections.abc import Mapping
 from dataclasses import fields, is_dataclass
 from enum import Enum
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -25,7 +25,10 @@ from schemas.maps import GridMap, MapRef, MapSource, MovingAiMap, OccupancyGridM
 from schemas.requests import RequestBase
 from service.errors import ProblemError, field_error
 from service.settings import Settings
-from service.worker import Task
+from service.worker import RegisteredProblem, Task
+
+if TYPE_CHECKING:
+    from service.maps import RegisteredMap
 
 # extras keys holding a whole-map field (fuzzy planners); returned only with include_field.
 FIELD_EXTRAS = ("field", "environment_matrix", "potential_field")
@@ -43,33 +46,38 @@ def limit_exceeded(field: str, detail: str) -> ProblemError:
     )
 
 
-def check_limits(request: RequestBase, settings: Settings, *, time_cap_s: float) -> None:
-    """Raise LIMIT_EXCEEDED for a request over one of the service's semantic limits."""
-    m = request.map
+def check_map_limits(m: object, settings: Settings, *, where: str = "map.") -> None:
+    """Raise LIMIT_EXCEEDED for a map over the service's size limits (grid cells, polygons,
+    vertices); the other kinds' sizes are checked by their parsers before decoding."""
     if isinstance(m, GridMap | OccupancyGridMap):
         h, w = m.shape if isinstance(m, GridMap) else (m.info.height, m.info.width)
         if h * w > settings.max_grid_cells:
-            where = "map.info" if isinstance(m, OccupancyGridMap) else "map.rows"
-            where = "map.cells" if isinstance(m, GridMap) and m.rows is None else where
+            member = "info" if isinstance(m, OccupancyGridMap) else "rows"
+            member = "cells" if isinstance(m, GridMap) and m.rows is None else member
             raise limit_exceeded(
-                where,
+                f"{where}{member}",
                 f"The grid has {h}x{w} = {h * w} cells; the limit is {settings.max_grid_cells} "
                 "(PLANNER_MAX_GRID_CELLS).",
             )
     elif isinstance(m, PolygonMap):
         if len(m.obstacles) > settings.max_polygons:
             raise limit_exceeded(
-                "map.obstacles",
+                f"{where}obstacles",
                 f"The map has {len(m.obstacles)} obstacle polygons; the limit is "
                 f"{settings.max_polygons} (PLANNER_MAX_POLYGONS).",
             )
         for i, polygon in enumerate(m.obstacles):
             if len(polygon) > settings.max_vertices:
                 raise limit_exceeded(
-                    f"map.obstacles.{i}",
+                    f"{where}obstacles.{i}",
                     f"Obstacle {i} has {len(polygon)} vertices; the limit is "
                     f"{settings.max_vertices} (PLANNER_MAX_VERTICES).",
                 )
+
+
+def check_limits(request: RequestBase, settings: Settings, *, time_cap_s: float) -> None:
+    """Raise LIMIT_EXCEEDED for a request over one of the service's semantic limits."""
+    check_map_limits(request.map, settings)
     ants = getattr(request.params, "ants", None)
     iterations = getattr(request.params, "iterations", None)
     if isinstance(ants, int) and isinstance(iterations, int):
@@ -163,14 +171,34 @@ def to_problem(request: RequestBase, *, max_grid_cells: int | None = None) -> Pr
 
 
 def to_task(
-    request: RequestBase, settings: Settings, *, time_cap_s: float, task_id: str | None = None
+    request: RequestBase,
+    settings: Settings,
+    *,
+    time_cap_s: float,
+    task_id: str | None = None,
+    registered: RegisteredMap | None = None,
 ) -> Task:
-    """Check limits, build the problem and package everything a worker needs."""
+    """Check limits, build the problem (or name the ``registered`` map the request's
+    ``{"id": ...}`` resolved to) and package everything a worker needs."""
     check_limits(request, settings, time_cap_s=time_cap_s)
+    problem: Problem | RegisteredProblem
+    if registered is not None:
+        problem = RegisteredProblem(
+            registered.id,
+            (request.start[0], request.start[1]),
+            (request.goal[0], request.goal[1]),
+            robot_radius=request.robot_radius,
+            motion=Motion(request.connectivity, request.allow_corner_cutting),
+            raster_resolution=request.raster_resolution,
+            source=registered.source,
+            cache_bytes=settings.map_cache_bytes,
+        )
+    else:
+        problem = to_problem(request, max_grid_cells=settings.max_grid_cells)
     return Task(
         task_id=task_id or uuid.uuid4().hex,
         algorithm=request.algorithm,
-        problem=to_problem(request, max_grid_cells=settings.max_grid_cells),
+        problem=problem,
         params=_params(request),
         seed=request.seed,
         time_limit_s=request.time_limit_s or time_cap_s,

@@ -52,8 +52,9 @@ from service.mapf import (
     parse_mapf,
     to_mapf_task,
 )
+from service.maps import MapRegistry, resolve_map
 from service.settings import Settings
-from service.store import JobRecord, JobState, JobStore, Page, SqliteJobStore
+from service.store import JobRecord, JobState, JobStore, MapStore, Page, SqliteJobStore
 from service.worker import MapfTask
 
 log = logging.getLogger(__name__)
@@ -76,7 +77,7 @@ class _HardCapExceeded(Exception):
 class Codec(Protocol):
     """Wire ↔ planner conversions the manager needs (``WireCodec`` below)."""
 
-    def task(self, job_id: str, request: dict[str, Any], parsed: Any = None) -> Any:
+    async def task(self, job_id: str, request: dict[str, Any], parsed: Any = None) -> Any:
         """The backend task of a request; raises ``ProblemError``/``InvalidInput`` (422)."""
 
     def outcome(
@@ -230,7 +231,7 @@ class JobManager:
             request_hash=digest,
             idempotency_key=idempotency_key,
         )
-        task = self.codec.task(job_id, request, parsed)  # 422 if invalid or over a limit
+        task = await self.codec.task(job_id, request, parsed)  # 422 if invalid or over a limit
         self._admitting += 1  # holds its queue place while the store writes
         try:
             stored, created = await self.store.create(record)
@@ -323,7 +324,7 @@ class JobManager:
         started = time.monotonic()
         try:
             if live.task is None:
-                live.task = self.codec.task(record.id, record.request)
+                live.task = await self.codec.task(record.id, record.request)
             record.state = JobState.RUNNING
             record.started_at = time.time()
             record.attempts += 1
@@ -542,10 +543,13 @@ class JobManager:
 class WireCodec:
     """The real conversions: ``service.convert`` with the job time cap, ``service.errors``."""
 
-    def __init__(self, settings: Settings) -> None:
+    def __init__(self, settings: Settings, maps: MapRegistry) -> None:
         self.settings = settings
+        self.maps = maps
 
-    def task(self, job_id: str, request: dict[str, Any], parsed: Any = None) -> Task | MapfTask:
+    async def task(
+        self, job_id: str, request: dict[str, Any], parsed: Any = None
+    ) -> Task | MapfTask:
         if is_mapf_request(request):
             mapf = parsed if parsed is not None else parse_mapf(request)
             cap = self.settings.max_job_time_s
@@ -555,8 +559,13 @@ class WireCodec:
                 parsed = parse_request(request)
             except ValidationError as exc:
                 raise from_validation_errors(exc.errors()) from None
+        registered = await resolve_map(self, parsed.map)  # a registered map: 404 if unknown
         return to_task(
-            parsed, self.settings, time_cap_s=self.settings.max_job_time_s, task_id=job_id
+            parsed,
+            self.settings,
+            time_cap_s=self.settings.max_job_time_s,
+            task_id=job_id,
+            registered=registered,
         )
 
     def outcome(
@@ -614,17 +623,22 @@ def open_store(settings: Settings) -> JobStore:
 async def start_jobs(app: FastAPI, stack: contextlib.AsyncExitStack) -> JobManager:
     """Lifespan step (after the backend started): open the store, start the manager, recover.
 
-    Everything lands on ``app.state`` (``job_store``, ``jobs``) with a readiness check, and
+    Everything lands on ``app.state`` (``job_store``, ``jobs``, the map registry ``maps``, which
+    shares the store) with a readiness check, and
     closes through ``stack`` before the backend does.
     """
     settings: Settings = app.state.settings
     store = open_store(settings)
     await store.open()
     stack.push_async_callback(store.close)
+    if not isinstance(store, MapStore):
+        raise TypeError(f"{type(store).__name__} does not implement the MapStore seam")
+    maps = MapRegistry(store, settings)
+    app.state.maps = maps
     manager = JobManager(
         store,
         app.state.backend,
-        WireCodec(settings),
+        WireCodec(settings, maps),
         workers=settings.workers,
         max_queue=settings.max_queue,
         job_ttl_s=settings.job_ttl_s,

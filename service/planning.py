@@ -22,6 +22,7 @@ from schemas.requests import RequestBase, plan_request_adapter
 from service.backends.local import LocalBackend, WorkerLost
 from service.convert import failure_members, map_size, result_to_wire, to_task
 from service.errors import ProblemError, field_error, from_status, from_validation_errors
+from service.maps import resolve_map
 from service.settings import Settings
 from service.worker import AnyResult, AnyTask
 
@@ -65,7 +66,7 @@ async def read_request(request: Request, adapter: TypeAdapter[Any] | None) -> An
     Strict JSON: NaN/Infinity, trailing garbage and non-JSON content types are rejected, and so
     is a body compressed other than by gzip (415; gzip is inflated by
     ``service.compression``); large bodies are validated in a thread so the event loop keeps
-    serving other requests. ``POST /v1/plan`` and ``POST /v1/jobs`` both parse with it.
+    serving other requests. Every POST parses its body with it.
     """
     content_type = request.headers.get("content-type", "application/json")
     media = content_type.split(";", 1)[0].strip().lower()
@@ -111,12 +112,12 @@ def _is_mapf_body(body: bytes) -> bool:
 async def plan_now(app_state: Any, request: RequestBase) -> dict[str, Any]:
     """Plan ``request`` now; the wire result on success, else raise its ``ProblemError``."""
     settings: Settings = app_state.settings
+    registered = await resolve_map(app_state, request.map)  # {"id": ...}: 404 if unknown
+    cap = settings.sync_time_limit_s
     if map_size(request) > OFF_LOOP_MAP_SIZE:  # parsing a big map must not stall the loop
-        task = await asyncio.to_thread(
-            to_task, request, settings, time_cap_s=settings.sync_time_limit_s
-        )
+        task = await asyncio.to_thread(to_task, request, settings, time_cap_s=cap)
     else:
-        task = to_task(request, settings, time_cap_s=settings.sync_time_limit_s)
+        task = to_task(request, settings, time_cap_s=cap, registered=registered)
     result = await run_now(app_state, task)
     if not isinstance(result, PlanResult):
         raise TypeError("a plan task answered a MAPF result")

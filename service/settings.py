@@ -97,3 +97,12 @@ class Settings(BaseSettings):
         default=None,
         description="libpq URL of the PostgreSQL job store (PLANNER_STORE=postgres).",
     )
+
+    # -- fleet maps and batches (issue 11) ---------------------------------------------------
+    map_cache_bytes: int = Field(
+        default=256 * 1024 * 1024,
+        ge=0,
+        description="Bytes of prepared registered maps each worker (and the API) keeps.",
+    )
+    max_maps: int = Field(default=1000, ge=1, description="Registered maps the store holds.")
+    max_batch_items: int = Field(default=1000, ge=1, description="Items of one batch.")

@@ -6,6 +6,13 @@ request pays for compilation. ``execute`` builds the task's ``Budget`` (cooperat
 stop flag of the task's slot, a progress callback that sends every iteration's report in
 batches) and calls ``planners.runner.run``.
 
+Registered maps (``POST /v1/maps``): a task on one carries a ``RegisteredProblem`` (the map's
+id, not the map). The worker keeps the map's environment and everything derived from it
+(inflation per radius, rasterisation, polygons, components, visibility graph, MAKLINK graph) in
+its ``MapCache``, bounded by ``PLANNER_MAP_CACHE_BYTES`` (least recently used out first). A
+worker that lacks the map raises ``MapMissing``; the backend then sends the task once more with
+the normalised map (``source``), so a map crosses to each worker once, not once per plan.
+
 Cancel flags are one shared byte array (``multiprocessing.Array``, no lock): the backend gives
 every submitted task a free slot index, a cancel sets that byte to 1, and the budget reads it
 once per iteration. Reading one byte of shared memory costs nanoseconds, so planners may poll it
@@ -17,17 +24,43 @@ from __future__ import annotations
 import os
 import sys
 import time
-from dataclasses import dataclass
+from collections import OrderedDict
+from dataclasses import dataclass, fields, is_dataclass, replace
 from typing import Any
+
+import numpy as np
+import shapely
 
 from planners.fleet.route import Route, plan_route
 from planners.grid import GridEnv
 from planners.mapf import runner as mapf_runner
 from planners.mapf.instance import MapfProblem, MapfResult
-from planners.problem import Budget, PlanResult, Problem, Progress
+from planners.polygons import PolygonEnv
+from planners.problem import Budget, Motion, PlanResult, Prepared, Problem, Progress
 from planners.runner import warm_up
 
 PROGRESS_INTERVAL_S = 0.05  # at most ~20 progress messages (batches) per second per task
+
+
+class MapMissing(Exception):
+    """This worker does not hold registered map ``args[0]``: send the task again with it."""
+
+
+@dataclass(frozen=True)
+class RegisteredProblem:
+    """A problem on a registered map: the map's id; the map itself only when asked for."""
+
+    map_id: str
+    start: tuple[float, float]
+    goal: tuple[float, float]
+    robot_radius: float = 0.0
+    motion: Motion = Motion()
+    raster_resolution: float | None = None
+    source: dict[str, Any] | None = None  # the normalised map (service.maps), on a cache miss
+    cache_bytes: int = 256 * 1024 * 1024  # the worker's MapCache budget
+
+    def without_source(self) -> RegisteredProblem:
+        return replace(self, source=None)
 
 
 @dataclass(frozen=True)
@@ -36,7 +69,7 @@ class Task:
 
     task_id: str  # job id, or a fresh uuid for POST /v1/plan
     algorithm: str
-    problem: Problem
+    problem: Problem | RegisteredProblem
     params: dict[str, Any]
     seed: int | None
     time_limit_s: float  # cooperative deadline inside the planner (Budget)
@@ -74,6 +107,93 @@ class _Channels:
 
 
 _channels = _Channels()  # this worker process's handles (set once, by the initializer)
+
+
+def nbytes(value: Any, depth: int = 0) -> int:
+    """An estimate of the memory a prepared structure holds (arrays, geometry, their fields)."""
+    if isinstance(value, np.ndarray):
+        return int(value.nbytes)
+    if isinstance(value, GridEnv):
+        return int(value.blocked.nbytes) + 256
+    if isinstance(value, PolygonEnv):
+        geoms = [value.boundary, *value.obstacles]
+        return int(shapely.get_num_coordinates(geoms).sum()) * 64 + 512 * len(geoms)
+    if depth < 3 and is_dataclass(value) and not isinstance(value, type):
+        return 256 + sum(nbytes(getattr(value, f.name), depth + 1) for f in fields(value))
+    if depth < 3 and isinstance(value, tuple | list):
+        return 64 + sum(nbytes(v, depth + 1) for v in value[:10_000])
+    return 256
+
+
+class MapCache:
+    """Prepared structures by (map id, derivation...), least recently used evicted first once
+    their estimated size passes ``budget`` bytes; one per worker process."""
+
+    def __init__(self, budget: int) -> None:
+        self.budget = budget
+        self.used = 0
+        self._entries: OrderedDict[tuple[Any, ...], tuple[Any, int]] = OrderedDict()
+
+    def get(self, key: tuple[Any, ...]) -> Any | None:
+        entry = self._entries.get(key)
+        if entry is None:
+            return None
+        self._entries.move_to_end(key)
+        return entry[0]
+
+    def put(self, key: tuple[Any, ...], value: Any) -> None:
+        size = nbytes(value)
+        if key in self._entries:
+            self.used -= self._entries.pop(key)[1]
+        if size > self.budget:
+            return  # would evict everything and still not fit
+        self._entries[key] = (value, size)
+        self.used += size
+        while self.used > self.budget:
+            _, (_, evicted) = self._entries.popitem(last=False)
+            self.used -= evicted
+
+    def keys(self) -> list[tuple[Any, ...]]:
+        return list(self._entries)
+
+
+_maps = MapCache(256 * 1024 * 1024)  # this worker's registered maps (budget set per task)
+
+
+def env_from_source(source: dict[str, Any]) -> GridEnv | PolygonEnv:
+    """The environment of a normalised map (``service.maps.normalise``)."""
+    if source["kind"] == "grid":
+        return GridEnv.from_rows(source["rows"], source["resolution"], tuple(source["origin"]))
+    return PolygonEnv.from_spec(source["obstacles"], bounds=source["bounds"])
+
+
+def bind(problem: Problem | RegisteredProblem, cache: MapCache | None = None) -> Problem:
+    """The planners' problem of a task: a registered map's from ``cache`` (``MapMissing``
+    when it is not there and the task did not bring it)."""
+    if isinstance(problem, Problem):
+        return problem
+    cache = _maps if cache is None else cache
+    cache.budget = problem.cache_bytes
+    env = cache.get((problem.map_id, "env"))
+    if env is None:
+        if problem.source is None:
+            raise MapMissing(problem.map_id)
+        env = env_from_source(problem.source)
+        cache.put((problem.map_id, "env"), env)
+    return Problem(
+        env,
+        problem.start,
+        problem.goal,
+        robot_radius=problem.robot_radius,
+        motion=problem.motion,
+        raster_resolution=problem.raster_resolution,
+        prepared=Prepared(cache, (problem.map_id,)),
+    )
+
+
+def cached_map_keys() -> list[tuple[Any, ...]]:
+    """This worker's map-cache keys (tests check what was prepared)."""
+    return _maps.keys()
 
 
 def initialize(progress: Any, cancel: Any, warm: bool, pids: Any = None) -> None:
@@ -119,10 +239,11 @@ def execute(task: AnyTask) -> AnyResult:
 
 
 def plan_task(task: Task, budget: Budget) -> PlanResult:
-    """What every backend runs for a task, once it has built the task's budget."""
+    """What every backend runs for a task, once it has built the task's budget (a registered
+    map comes from this worker's cache, or ``MapMissing``)."""
     return plan_route(
         task.algorithm,
-        task.problem,
+        bind(task.problem),
         task.params,
         route=task.route,
         seed=task.seed,

@@ -25,7 +25,7 @@ import numpy as np
 from planners import metrics
 from planners.fleet import goals, poses
 from planners.grid import GridEnv
-from planners.problem import Budget, PlanResult, Problem, Status
+from planners.problem import Budget, PlanResult, Problem, Status, prepared
 from planners.runner import (
     DEFAULT_RASTER_CELLS,
     endpoint_status,
@@ -96,8 +96,12 @@ def _plan_legs(
     spec = spec_for(name)
     given_kind = "grid" if isinstance(problem.env, GridEnv) else "polygons"
     # Inflate once for every leg; with robot_radius 0 the runner inflates nothing again.
-    given = native_env(problem, given_kind, join_style=spec.join_style)
-    base = replace(problem, env=given, robot_radius=0.0)
+    key = ("native", given_kind, problem.robot_radius, spec.join_style)  # as the runner's
+    given = prepared(
+        problem, key, lambda: native_env(problem, given_kind, join_style=spec.join_style)
+    )
+    scoped = None if problem.prepared is None else problem.prepared.scoped(*key)
+    base = replace(problem, env=given, robot_radius=0.0, prepared=scoped)
     points = [problem.start, *route.waypoints, problem.goal]
     for k, point in enumerate(route.waypoints):
         status = endpoint_status(given, replace(base, goal=point))
@@ -144,7 +148,10 @@ def _snap(
     """The replacement goal and its distance; None when the goal stands as it is; a failed
     result when the goal is hopeless (outside the map, nothing within the tolerance)."""
     env = base.env if kind == given_kind else native_env(base, kind, max_cells=max_cells)
-    leg = replace(base, env=env, start=last_start)
+    # a converted env is not the one base's prepared structures were derived for
+    leg = replace(
+        base, env=env, start=last_start, prepared=base.prepared if env is base.env else None
+    )
     status = endpoint_status(env, leg)
     if status is not None and status is not Status.GOAL_OCCUPIED:
         return None  # start problems and a goal outside the map: the runner answers them

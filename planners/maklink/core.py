@@ -21,7 +21,15 @@ from planners.maklink.graph import Maklink, Network, build_maklink
 from planners.maklink.kernels import update_pheromone, walk_colony
 from planners.params import param
 from planners.polygons import PolygonEnv
-from planners.problem import Budget, Convergence, PlanResult, Problem, RawPath, Status
+from planners.problem import (
+    Budget,
+    Convergence,
+    PlanResult,
+    Problem,
+    RawPath,
+    Status,
+    prepared,
+)
 
 
 @dataclass(frozen=True)
@@ -82,7 +90,7 @@ def plan_colony(
     env = problem.env
     if not isinstance(env, PolygonEnv):
         raise TypeError("MAKLINK planners need a polygon environment")
-    maklink = build_maklink(env)
+    maklink = prepared(problem, ("maklink",), lambda: build_maklink(env))
     network = maklink.network(problem.start, problem.goal)
     graph = maklink.drawing(network)
     stop = budget.exhausted(0)

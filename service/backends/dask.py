@@ -29,7 +29,7 @@ import time
 import uuid
 from collections.abc import Callable
 from dataclasses import replace
-from typing import Any
+from typing import Any, cast
 
 import dask
 from distributed import Client, Event, LocalCluster
@@ -37,6 +37,7 @@ from distributed.client import FutureCancelledError
 from distributed.scheduler import KilledWorker
 
 from planners.problem import PlanResult, Progress
+from service.backends import with_map_on_miss
 from service.backends.dask_worker import PROGRESS_TOPIC, WarmUp, cancel_event_name, execute
 from service.backends.local import WorkerLost
 from service.worker import Task
@@ -125,7 +126,14 @@ class DaskBackend:
         self, task: Task, *, on_progress: Callable[[Progress], None] | None = None
     ) -> PlanResult:
         """Plan ``task`` on the cluster. Raises the planner's ``InvalidInput`` unchanged and
-        ``WorkerLost`` if the worker running it died."""
+        ``WorkerLost`` if the worker running it died. A registered map is sent only to a worker
+        that lacks it (``with_map_on_miss``)."""
+        # with_map_on_miss hands back the Task it was given (with or without the map)
+        return await with_map_on_miss(lambda t: self._run_once(cast(Task, t), on_progress), task)
+
+    async def _run_once(
+        self, task: Task, on_progress: Callable[[Progress], None] | None
+    ) -> PlanResult:
         client = self.client
         key = f"plan-{task.task_id}-{uuid.uuid4().hex[:12]}"
         self._keys[task.task_id] = key

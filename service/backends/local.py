@@ -39,6 +39,7 @@ from typing import Any
 
 from planners.problem import Progress
 from service import worker
+from service.backends import with_map_on_miss
 from service.worker import AnyResult, AnyTask, Task
 
 __all__ = ["LocalBackend", "Task", "WorkerLost"]
@@ -187,7 +188,15 @@ class LocalBackend:
         self, task: AnyTask, *, on_progress: Callable[[Progress], None] | None = None
     ) -> AnyResult:
         """Plan ``task`` in the pool. Raises the planner's ``InvalidInput`` unchanged and
-        ``WorkerLost`` if the worker died (after rebuilding the pool)."""
+        ``WorkerLost`` if the worker died (after rebuilding the pool).
+
+        A task on a registered map goes without the map first; a worker that lacks it answers
+        ``MapMissing`` and the task goes once more with it (``service.worker``)."""
+        return await with_map_on_miss(lambda t: self._run_once(t, on_progress), task)
+
+    async def _run_once(
+        self, task: AnyTask, on_progress: Callable[[Progress], None] | None
+    ) -> AnyResult:
         if self._closed or self._generation is None:
             raise RuntimeError("the planning pool is not running")
         generation = self._generation

@@ -62,6 +62,52 @@ class Page:
     next_cursor: str | None
 
 
+@dataclass
+class MapRecord:
+    """A registered map as stored: the normalised map's JSON text and its summary."""
+
+    id: str  # content digest of the normalised map
+    kind: str  # the normalised kind: "grid" or "polygons"
+    summary: dict[str, Any]  # width/height/resolution/origin, or bounds/obstacles
+    text: str  # canonical JSON of the normalised map ("" in page items)
+    bytes: int  # its size in bytes (UTF-8)
+    created_at: float = field(default_factory=time.time)
+    seq: int = 0
+
+
+@dataclass(frozen=True)
+class MapPage:
+    items: list[MapRecord]
+    next_cursor: str | None
+
+
+class MapStore(ABC):
+    """The map registry's half of a store (maps survive restarts, as jobs do)."""
+
+    @abstractmethod
+    async def put_map(
+        self, record: MapRecord, *, max_maps: int | None = None
+    ) -> tuple[MapRecord, bool]:
+        """Insert ``record`` unless its id is stored: (the stored record, created). Raises
+        ``MapLimitReached`` when ``max_maps`` maps are stored already."""
+
+    @abstractmethod
+    async def get_map(self, map_id: str) -> MapRecord | None: ...
+
+    @abstractmethod
+    async def map_page(self, *, limit: int, cursor: str | None = None) -> MapPage:
+        """Maps newest first, without ``text``; ``cursor`` is the previous ``next_cursor``."""
+
+    @abstractmethod
+    async def delete_map(self, map_id: str) -> str:
+        """``"deleted"``, ``"missing"``, or ``"in_use"`` when a queued or running job names it
+        (checked and deleted in one transaction)."""
+
+
+class MapLimitReached(Exception):
+    """The store holds its maximum number of maps."""
+
+
 class JobStore(ABC):
     """Async interface; implementations must not block the event loop for long."""
 

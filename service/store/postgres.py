@@ -19,7 +19,17 @@ from psycopg.rows import TupleRow
 from psycopg.types.json import Jsonb
 from psycopg_pool import AsyncConnectionPool
 
-from service.store.base import TERMINAL, JobRecord, JobState, JobStore, Page
+from service.store.base import (
+    TERMINAL,
+    JobRecord,
+    JobState,
+    JobStore,
+    MapLimitReached,
+    MapPage,
+    MapRecord,
+    MapStore,
+    Page,
+)
 
 # Migrations, in order; each runs once per database (``schema_migrations`` remembers).
 MIGRATIONS: Sequence[str] = (
@@ -46,7 +56,22 @@ MIGRATIONS: Sequence[str] = (
     CREATE INDEX jobs_unfinished ON jobs (state) WHERE state IN ('queued', 'running');
     CREATE INDEX jobs_expiry ON jobs (expires_at) WHERE expires_at IS NOT NULL;
     """,
+    """
+    CREATE TABLE maps (
+        seq BIGSERIAL PRIMARY KEY,
+        id TEXT NOT NULL UNIQUE,
+        kind TEXT NOT NULL,
+        summary JSONB NOT NULL,
+        body TEXT NOT NULL,
+        bytes BIGINT NOT NULL,
+        created_at DOUBLE PRECISION NOT NULL
+    );
+    CREATE INDEX jobs_unfinished_map ON jobs ((request -> 'map' ->> 'id'))
+        WHERE state IN ('queued', 'running');
+    """,
 )
+_MAP_COLUMNS = "seq, id, kind, summary, body, bytes, created_at"
+_MAP_LOCK = 0x6D617073  # advisory lock id ("maps"): registration count and delete checks
 _MIGRATION_LOCK = 0x706C616E  # advisory lock id ("plan")
 
 _COLUMNS = (
@@ -82,7 +107,19 @@ def _record(row: TupleRow) -> JobRecord:
     )
 
 
-class PostgresJobStore(JobStore):
+def _map_record(row: TupleRow) -> MapRecord:
+    return MapRecord(
+        seq=int(row[0]),
+        id=row[1],
+        kind=row[2],
+        summary=row[3],
+        text=row[4],
+        bytes=int(row[5]),
+        created_at=row[6],
+    )
+
+
+class PostgresJobStore(JobStore, MapStore):
     def __init__(self, url: str, *, min_size: int = 1, max_size: int = 4) -> None:
         self.url = url
         self._pool: AsyncConnectionPool | None = None
@@ -270,3 +307,68 @@ class PostgresJobStore(JobStore):
                 "DELETE FROM jobs WHERE expires_at <= %s AND state = ANY(%s)", (now, finished)
             )
             return cur.rowcount
+
+    # -- maps -----------------------------------------------------------------------------
+
+    async def put_map(
+        self, record: MapRecord, *, max_maps: int | None = None
+    ) -> tuple[MapRecord, bool]:
+        async with self.pool.connection() as conn, conn.transaction():
+            await conn.execute("SELECT pg_advisory_xact_lock(%s)", (_MAP_LOCK,))
+            cur = await conn.execute(f"SELECT {_MAP_COLUMNS} FROM maps WHERE id = %s", (record.id,))
+            row = await cur.fetchone()
+            if row is not None:
+                return _map_record(row), False
+            if max_maps is not None:
+                cur = await conn.execute("SELECT COUNT(*) FROM maps")
+                counted = await cur.fetchone()
+                if counted is not None and int(counted[0]) >= max_maps:
+                    raise MapLimitReached(int(counted[0]))
+            cur = await conn.execute(
+                "INSERT INTO maps (id, kind, summary, body, bytes, created_at) "
+                "VALUES (%s, %s, %s, %s, %s, %s) RETURNING seq",
+                (
+                    record.id,
+                    record.kind,
+                    Jsonb(record.summary),
+                    record.text,
+                    record.bytes,
+                    record.created_at,
+                ),
+            )
+            inserted = await cur.fetchone()
+            record.seq = int(inserted[0]) if inserted else 0
+            return record, True
+
+    async def get_map(self, map_id: str) -> MapRecord | None:
+        async with self.pool.connection() as conn:
+            cur = await conn.execute(f"SELECT {_MAP_COLUMNS} FROM maps WHERE id = %s", (map_id,))
+            row = await cur.fetchone()
+        return None if row is None else _map_record(row)
+
+    async def map_page(self, *, limit: int, cursor: str | None = None) -> MapPage:
+        where, args = ("WHERE seq < %s", [int(cursor)]) if cursor is not None else ("", [])
+        async with self.pool.connection() as conn:
+            cur = await conn.execute(
+                f"SELECT seq, id, kind, summary, '', bytes, created_at FROM maps {where} "
+                "ORDER BY seq DESC LIMIT %s",
+                (*args, limit + 1),
+            )
+            rows = await cur.fetchall()
+        items = [_map_record(r) for r in rows[:limit]]
+        more = len(rows) > limit
+        return MapPage(items, str(items[-1].seq) if more and items else None)
+
+    async def delete_map(self, map_id: str) -> str:
+        async with self.pool.connection() as conn, conn.transaction():
+            await conn.execute("SELECT pg_advisory_xact_lock(%s)", (_MAP_LOCK,))
+            cur = await conn.execute(
+                "SELECT 1 FROM jobs WHERE state IN ('queued', 'running') "
+                "AND request -> 'map' ->> 'id' = %s LIMIT 1",
+                (map_id,),
+            )
+            if await cur.fetchone() is not None:
+                cur = await conn.execute("SELECT 1 FROM maps WHERE id = %s", (map_id,))
+                return "in_use" if await cur.fetchone() is not None else "missing"
+            cur = await conn.execute("DELETE FROM maps WHERE id = %s", (map_id,))
+            return "deleted" if cur.rowcount == 1 else "missing"

@@ -19,7 +19,17 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, TypeVar
 
-from service.store.base import TERMINAL, JobRecord, JobState, JobStore, Page
+from service.store.base import (
+    TERMINAL,
+    JobRecord,
+    JobState,
+    JobStore,
+    MapLimitReached,
+    MapPage,
+    MapRecord,
+    MapStore,
+    Page,
+)
 
 T = TypeVar("T")
 
@@ -45,7 +55,22 @@ CREATE TABLE IF NOT EXISTS jobs (
 );
 CREATE INDEX IF NOT EXISTS jobs_unfinished ON jobs (state) WHERE state IN ('queued', 'running');
 CREATE INDEX IF NOT EXISTS jobs_expiry ON jobs (expires_at) WHERE expires_at IS NOT NULL;
+CREATE TABLE IF NOT EXISTS maps (
+    seq INTEGER PRIMARY KEY AUTOINCREMENT,
+    id TEXT NOT NULL UNIQUE,
+    kind TEXT NOT NULL,
+    summary TEXT NOT NULL,
+    body TEXT NOT NULL,
+    bytes INTEGER NOT NULL,
+    created_at REAL NOT NULL
+);
 """
+_MAP_COLUMNS = "seq, id, kind, summary, body, bytes, created_at"
+# a queued or running job whose request names the map (jobs store the map as {"id": ...})
+_MAP_IN_USE = (
+    "SELECT 1 FROM jobs WHERE state IN ('queued', 'running') "
+    "AND json_extract(request, '$.map.id') = ? LIMIT 1"
+)
 
 _COLUMNS = (
     "seq, id, algorithm, request, request_hash, idempotency_key, state, created_at, started_at, "
@@ -84,7 +109,19 @@ def _record(row: tuple[Any, ...]) -> JobRecord:
     )
 
 
-class SqliteJobStore(JobStore):
+def _map_record(row: tuple[Any, ...]) -> MapRecord:
+    return MapRecord(
+        seq=row[0],
+        id=row[1],
+        kind=row[2],
+        summary=json.loads(row[3]),
+        text=row[4],
+        bytes=row[5],
+        created_at=row[6],
+    )
+
+
+class SqliteJobStore(JobStore, MapStore):
     def __init__(self, path: str | Path, *, synchronous: str = "NORMAL") -> None:
         self.path = Path(path)
         self.synchronous = synchronous
@@ -272,3 +309,71 @@ class SqliteJobStore(JobStore):
             return cur.rowcount
 
         return await self._call(purge)
+
+    # -- maps -----------------------------------------------------------------------------
+
+    async def put_map(
+        self, record: MapRecord, *, max_maps: int | None = None
+    ) -> tuple[MapRecord, bool]:
+        def insert(db: sqlite3.Connection) -> tuple[MapRecord, bool]:
+            with db:
+                db.execute("BEGIN IMMEDIATE")
+                row = db.execute(
+                    f"SELECT {_MAP_COLUMNS} FROM maps WHERE id = ?", (record.id,)
+                ).fetchone()
+                if row is not None:
+                    return _map_record(row), False
+                if max_maps is not None:
+                    (count,) = db.execute("SELECT COUNT(*) FROM maps").fetchone()
+                    if count >= max_maps:
+                        raise MapLimitReached(count)
+                cur = db.execute(
+                    "INSERT INTO maps (id, kind, summary, body, bytes, created_at) "
+                    "VALUES (?, ?, ?, ?, ?, ?)",
+                    (
+                        record.id,
+                        record.kind,
+                        json.dumps(record.summary, separators=(",", ":")),
+                        record.text,
+                        record.bytes,
+                        record.created_at,
+                    ),
+                )
+                record.seq = int(cur.lastrowid or 0)
+            return record, True
+
+        return await self._call(insert)
+
+    async def get_map(self, map_id: str) -> MapRecord | None:
+        def select(db: sqlite3.Connection) -> MapRecord | None:
+            row = db.execute(f"SELECT {_MAP_COLUMNS} FROM maps WHERE id = ?", (map_id,)).fetchone()
+            return None if row is None else _map_record(row)
+
+        return await self._call(select)
+
+    async def map_page(self, *, limit: int, cursor: str | None = None) -> MapPage:
+        where, args = ("WHERE seq < ?", [int(cursor)]) if cursor is not None else ("", [])
+
+        def select(db: sqlite3.Connection) -> MapPage:
+            rows = db.execute(
+                f"SELECT seq, id, kind, summary, '', bytes, created_at FROM maps {where} "
+                "ORDER BY seq DESC LIMIT ?",
+                (*args, limit + 1),
+            ).fetchall()
+            items = [_map_record(row) for row in rows[:limit]]
+            more = len(rows) > limit
+            return MapPage(items, str(items[-1].seq) if more and items else None)
+
+        return await self._call(select)
+
+    async def delete_map(self, map_id: str) -> str:
+        def delete(db: sqlite3.Connection) -> str:
+            with db:
+                db.execute("BEGIN IMMEDIATE")
+                if db.execute(_MAP_IN_USE, (map_id,)).fetchone() is not None:
+                    exists = db.execute("SELECT 1 FROM maps WHERE id = ?", (map_id,)).fetchone()
+                    return "in_use" if exists else "missing"
+                cur = db.execute("DELETE FROM maps WHERE id = ?", (map_id,))
+                return "deleted" if cur.rowcount == 1 else "missing"
+
+        return await self._call(delete)
