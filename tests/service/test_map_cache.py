@@ -119,3 +119,29 @@ def test_the_backend_sends_the_map_only_to_a_worker_that_lacks_it() -> None:
     # first: sent without the map, missing, resent with it; then never again
     assert sent == [False, True, False, False]
     assert len(set(lengths)) == 1
+
+
+def test_routes_and_plain_plans_share_a_cache_without_mixing_radii() -> None:
+    from planners.fleet.route import Route, plan_route
+    from planners.problem import Problem
+    from service.worker import env_from_source
+
+    cache = MapCache(10**8)
+    cases = [
+        (1.0, Route(waypoints=((10.5, 2.5),))),
+        (0.0, Route()),
+        (1.0, Route(waypoints=((10.5, 2.5),))),
+        (0.0, Route(waypoints=((10.5, 2.5),))),
+        (1.0, Route()),
+    ]
+    lengths = {}
+    for radius, route in cases:
+        cached = plan_route(
+            "astar", bind(problem(source=SOURCE, robot_radius=radius), cache), route=route, seed=1
+        )
+        plain = Problem(env_from_source(SOURCE), (0.5, 0.5), (11.5, 11.5), robot_radius=radius)
+        fresh = plan_route("astar", plain, route=route, seed=1)
+        assert cached.status == fresh.status and cached.length == pytest.approx(fresh.length)
+        assert np.array_equal(cached.path, fresh.path)
+        lengths[radius, bool(route.waypoints)] = fresh.length
+    assert lengths[1.0, False] > lengths[0.0, False]  # the radius changes the answer
