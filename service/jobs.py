@@ -53,6 +53,7 @@ from service.mapf import (
     to_mapf_task,
 )
 from service.maps import MapRegistry, resolve_map
+from service.planning import describe_status
 from service.settings import Settings
 from service.store import JobRecord, JobState, JobStore, MapStore, Page, SqliteJobStore
 from service.worker import MapfTask
@@ -578,7 +579,11 @@ class WireCodec:
             return JobState.SUCCEEDED, wire, None
         if result.status is Status.CANCELLED:  # keeps whatever history it had
             return JobState.CANCELLED, wire, self.problem(job_id, "CANCELLED", result.message)
-        problem = from_status(result.status, result.message, extra=failure_members(wire))
+        detail = result.message
+        if not detail:  # name the offending point as POST /v1/plan does
+            with contextlib.suppress(ValidationError):
+                detail = describe_status(result.status, parse_request(request))
+        problem = from_status(result.status, detail, extra=failure_members(wire))
         return JobState.FAILED, None, problem.body(f"/v1/jobs/{job_id}")
 
     def _mapf_outcome(

@@ -118,6 +118,7 @@ def test_a_problem_is_shown_with_its_detail(page: Page, server: str) -> None:
     job = httpx.get(f"{server}/v1/jobs/{row.get_attribute('data-job')}", timeout=10).json()
     assert job["error"]["code"] == "START_OCCUPIED"
     assert job["error"]["detail"] in row.inner_text()  # the problem's detail, as the API says
+    assert "Start [7.5, 19.5] is inside an obstacle." in row.inner_text()
     watch.assert_clean()
 
 

@@ -95,3 +95,27 @@ def test_the_page_names_no_outside_host() -> None:
     assert "EventSource" not in script.replace("EventSource cannot", "")  # fetch-based SSE
     for hook in ("result-row", "data-algorithm", "data-status", "data-length"):
         assert hook in script
+
+
+def test_a_failed_job_names_the_point_as_the_plan_endpoint_does(roomy: httpx.Client) -> None:
+    """The playground shows a job's problem detail: it must say what POST /v1/plan says."""
+    body = {
+        "map": {"kind": "grid", "rows": ["....#", ".##.#", "....."]},
+        "start": [1.5, 1.5],
+        "goal": [4.5, 0.5],
+        "algorithm": "astar",
+        "robot_radius": 0.1,
+    }
+    sync = roomy.post("/v1/plan", json=body).json()
+    assert sync["code"] == "START_OCCUPIED"
+    job = roomy.post("/v1/jobs", json=body).json()
+    with roomy.stream("GET", f"/v1/jobs/{job['id']}/events") as events:
+        for _ in events.iter_lines():
+            pass
+    error = roomy.get(f"/v1/jobs/{job['id']}").json()["error"]
+    assert error["code"] == "START_OCCUPIED"
+    assert (
+        error["detail"]
+        == sync["detail"]
+        == ("Start [1.5, 1.5] is inside an obstacle (robot radius 0.1 m).")
+    )
