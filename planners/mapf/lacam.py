@@ -65,7 +65,7 @@ class _Node:
     h: int
     priority: np.ndarray
     order: np.ndarray
-    neighbours: set[_Node] = field(default_factory=set)
+    neighbours: dict[_Node, int] = field(default_factory=dict)  # → edge cost
     tree: deque[tuple[np.ndarray, np.ndarray]] = field(default_factory=deque)
 
     @property
@@ -119,6 +119,7 @@ def plan(
     work = Workspace(graph, n)
     nb, degree = graph.neighbours, graph.degree
     empty = np.empty(0, dtype=np.int32)
+    nb_lists = [row[row >= 0].tolist() for row in nb]
 
     def new_node(config: np.ndarray, parent: _Node | None, g: int) -> _Node:
         if parent is None:
@@ -130,7 +131,7 @@ def plan(
         node = _Node(config, parent, g, costs.h(config), priority, order)
         node.tree.append((empty, empty))
         if parent is not None:
-            parent.neighbours.add(node)
+            parent.neighbours[node] = g - parent.g
         return node
 
     root = new_node(starts.astype(np.int32), None, 0)
@@ -172,13 +173,18 @@ def plan(
             i = int(node.order[depth])
             v = int(node.config[i])
             if v < 0 or (disappear and v == goals[i]):
-                choices = np.array([-1], dtype=np.int32)
+                choices = [-1]
             else:
-                choices = np.append(nb[v, : degree[v]], v).astype(np.int32)
+                choices = [*nb_lists[v], v]
                 rng.shuffle(choices)
-            who_child = np.append(who, np.int32(i)).astype(np.int32)
+            who_child = np.empty(depth + 1, dtype=np.int32)
+            who_child[:depth] = who
+            who_child[depth] = i
             for c in choices:
-                node.tree.append((who_child, np.append(where, c).astype(np.int32)))
+                where_child = np.empty(depth + 1, dtype=np.int32)
+                where_child[:depth] = where
+                where_child[depth] = c
+                node.tree.append((who_child, where_child))
         ok = configure(
             nb, degree, dist, goals, node.config, nxt, work.occ_now, work.occ_next, node.order,
             who, where, work.cand, params.swap, disappear, work.stack,
@@ -223,12 +229,13 @@ def _rewrite(
     start: _Node, known: _Node, goal: _Node | None, open_: deque[_Node], costs: _Costs
 ) -> None:
     """LaCAM*: connect ``start`` → ``known`` and propagate cheaper g values (Dijkstra)."""
-    start.neighbours.add(known)
+    if known not in start.neighbours:
+        start.neighbours[known] = costs.edge(start.config, known.config)
     queue = deque([start])
     while queue:
         a = queue.popleft()
-        for b in a.neighbours:
-            g = a.g + costs.edge(a.config, b.config)
+        for b, cost in a.neighbours.items():
+            g = a.g + cost
             if g < b.g:
                 b.g = g
                 b.parent = a
