@@ -554,7 +554,10 @@ class WireCodec:
         if is_mapf_request(request):
             mapf = parsed if parsed is not None else parse_mapf(request)
             cap = self.settings.max_job_time_s
-            return to_mapf_task(mapf, self.settings, time_cap_s=cap, task_id=job_id)
+            known = await resolve_map(self, mapf.map)  # a registered map: 404 if unknown
+            return to_mapf_task(
+                mapf, self.settings, time_cap_s=cap, task_id=job_id, registered=known
+            )
         if parsed is None:
             try:
                 parsed = parse_request(request)

@@ -9,6 +9,7 @@ number of robots, and robots x free cells (the distance tables), are bounded bef
 from __future__ import annotations
 
 import asyncio
+import functools
 import uuid
 from typing import Any
 
@@ -22,8 +23,9 @@ from schemas.mapf import MapfRequestBase, mapf_request_adapter
 from schemas.maps import GridMap, MapRef
 from service.convert import jsonable, limit_exceeded, map_env
 from service.errors import ProblemError, field_error, from_status, from_validation_errors
+from service.maps import RegisteredMap, resolve_map
 from service.settings import Settings
-from service.worker import MapfTask
+from service.worker import MapfTask, env_from_source
 
 OFF_LOOP_AGENTS = 200  # bigger requests are converted in a thread
 
@@ -53,14 +55,17 @@ def _agent_error(code: str, field: str, detail: str) -> ProblemError:
     )
 
 
-def _grid(request: MapfRequestBase, settings: Settings) -> GridEnv:
+def _grid(
+    request: MapfRequestBase, settings: Settings, registered: RegisteredMap | None
+) -> GridEnv:
     m = request.map
     if isinstance(m, MapRef):
-        detail = "MAPF needs the map's content; registered map ids are not accepted here yet."
-        raise ProblemError(
-            422, "VALIDATION_ERROR", "Invalid request", detail,
-            errors=[field_error("map", detail, "value_error")],
-        )  # fmt: skip
+        if registered is None:
+            raise TypeError("a registered map is resolved by service.maps first")
+        env = env_from_source(registered.source)
+        if not isinstance(env, GridEnv):
+            raise _not_a_grid("map.id")
+        return env
     if isinstance(m, GridMap):
         h, w = m.shape
         if h * w > settings.max_grid_cells:
@@ -71,12 +76,19 @@ def _grid(request: MapfRequestBase, settings: Settings) -> GridEnv:
             )
     env = map_env(m, max_grid_cells=settings.max_grid_cells)
     if not isinstance(env, GridEnv):
-        detail = "MAPF plans on grids: send a grid map (grid, occupancy_grid, ros_map, movingai)."
-        raise ProblemError(
-            422, "VALIDATION_ERROR", "Invalid request", detail,
-            errors=[field_error("map.kind", detail, "value_error")],
-        )  # fmt: skip
+        raise _not_a_grid("map.kind")
     return env
+
+
+def _not_a_grid(field: str) -> ProblemError:
+    detail = "MAPF plans on grids: send a grid map (grid, occupancy_grid, ros_map, movingai)."
+    return ProblemError(
+        422,
+        "VALIDATION_ERROR",
+        "Invalid request",
+        detail,
+        errors=[field_error(field, detail, "value_error")],
+    )
 
 
 def _snap(env: GridEnv, request: MapfRequestBase) -> tuple[np.ndarray, np.ndarray]:
@@ -130,9 +142,15 @@ def _snap(env: GridEnv, request: MapfRequestBase) -> tuple[np.ndarray, np.ndarra
 
 
 def to_mapf_task(
-    request: MapfRequestBase, settings: Settings, *, time_cap_s: float, task_id: str | None = None
+    request: MapfRequestBase,
+    settings: Settings,
+    *,
+    time_cap_s: float,
+    task_id: str | None = None,
+    registered: RegisteredMap | None = None,
 ) -> MapfTask:
-    """Check limits and the robots, build the problem and package it for a worker."""
+    """Check limits and the robots, build the problem (on the ``registered`` map the request's
+    ``{"id": ...}`` resolved to, if any) and package it for a worker."""
     n = len(request.agents)
     if n > settings.max_mapf_agents:
         raise limit_exceeded(
@@ -156,7 +174,7 @@ def to_mapf_task(
                 "unique.",
             )
         seen[agent.id] = i
-    env = _grid(request, settings)
+    env = _grid(request, settings, registered)
     free = int(env.blocked.size - np.count_nonzero(env.blocked))
     if n * free > settings.max_mapf_agent_cells:
         raise limit_exceeded(
@@ -249,10 +267,13 @@ async def mapf_now(app_state: Any, request: MapfRequestBase) -> dict[str, Any]:
 
     settings: Settings = app_state.settings
     cap = settings.sync_time_limit_s
-    if len(request.agents) > OFF_LOOP_AGENTS:
-        task = await asyncio.to_thread(to_mapf_task, request, settings, time_cap_s=cap)
+    registered = await resolve_map(app_state, request.map)  # {"id": ...}: 404 if unknown
+    build = functools.partial(to_mapf_task, request, settings, time_cap_s=cap,
+                              registered=registered)  # fmt: skip
+    if len(request.agents) > OFF_LOOP_AGENTS or registered is not None:
+        task = await asyncio.to_thread(build)
     else:
-        task = to_mapf_task(request, settings, time_cap_s=cap)
+        task = build()
     result = await run_now(app_state, task)
     if not isinstance(result, MapfResult):
         raise TypeError("a MAPF task answered a single-robot result")

@@ -231,16 +231,16 @@ def execute(task: AnyTask) -> AnyResult:
     sender = _ProgressSender(task.task_id, _channels.progress if task.progress else None)
     budget = Budget(task.time_limit_s, stop=stop, progress=sender.send if sender.queue else None)
     try:
-        if isinstance(task, MapfTask):
-            return _solve_mapf(task, budget)
         return plan_task(task, budget)
     finally:
         sender.flush()
 
 
-def plan_task(task: Task, budget: Budget) -> PlanResult:
+def plan_task(task: AnyTask, budget: Budget) -> AnyResult:
     """What every backend runs for a task, once it has built the task's budget (a registered
     map comes from this worker's cache, or ``MapMissing``)."""
+    if isinstance(task, MapfTask):
+        return _solve_mapf(task, budget)
     return plan_route(
         task.algorithm,
         bind(task.problem),

@@ -19,9 +19,9 @@ from typing import Any
 from distributed import Event, get_worker
 from distributed.diagnostics.plugin import WorkerPlugin
 
-from planners.problem import Budget, PlanResult
+from planners.problem import Budget
 from planners.runner import warm_up
-from service.worker import PROGRESS_INTERVAL_S, Task, plan_task
+from service.worker import PROGRESS_INTERVAL_S, AnyResult, AnyTask, plan_task
 
 PROGRESS_TOPIC = "planner-progress"
 CANCEL_POLL_S = 0.1
@@ -44,7 +44,7 @@ class WarmUp(WorkerPlugin):
             warm_up()
 
 
-def execute(task: Task, key: str) -> PlanResult:
+def execute(task: AnyTask, key: str) -> AnyResult:
     """Plan ``task`` under its budget on this worker (the Dask twin of ``service.worker``)."""
     worker = get_worker()
     event = Event(cancel_event_name(key), client=worker.client)

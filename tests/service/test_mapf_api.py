@@ -189,3 +189,18 @@ def test_mapf_job_with_progress(api: Client) -> None:
     recheck(blocked, request, job["result"])
     bad = api.post("/v1/jobs", json=body(BAY, [((0, 1), (4, 1)), ((0, 0), (1, 1))]))
     assert_problem(bad, 422, "START_OCCUPIED")
+
+
+def test_registered_map_by_id(api: Client) -> None:
+    r = api.post("/v1/maps", json={"kind": "grid", "rows": BAY})
+    assert r.status_code in (200, 201), r.text
+    map_id = r.json()["id"]
+    request = body(BAY, [((0, 1), (4, 1)), ((4, 1), (0, 1))], algorithm="cbs")
+    request["map"] = {"id": map_id}
+    r = api.post("/v1/mapf", json=request)
+    assert r.status_code == 200, r.text
+    assert r.json()["sum_of_costs"] == 11
+    job = api.post("/v1/jobs", json=request)
+    assert job.status_code == 202, job.text
+    missing = {**request, "map": {"id": "0" * 64}}
+    assert_problem(api.post("/v1/mapf", json=missing), 404, "MAP_NOT_FOUND")
