@@ -12,6 +12,7 @@ Imported by the workers (tasks refer to ``execute`` by module path), so it impor
 
 from __future__ import annotations
 
+import asyncio
 import os
 import time
 from typing import Any
@@ -39,9 +40,9 @@ class WarmUp(WorkerPlugin):
     def __init__(self, warm: bool = True) -> None:
         self.warm = warm
 
-    def setup(self, worker: Any) -> None:
-        if self.warm:
-            warm_up()
+    async def setup(self, worker: Any) -> None:
+        if self.warm:  # in a thread: the worker's event loop keeps sending heartbeats
+            await asyncio.to_thread(warm_up)
 
 
 def execute(task: AnyTask, key: str) -> AnyResult:

@@ -7,6 +7,7 @@ import asyncio
 import os
 import signal
 import threading
+import time
 from collections.abc import Iterator
 from typing import Any
 
@@ -29,10 +30,16 @@ def loop() -> Iterator[Loop]:
     lp.close()
 
 
+WORKER_TTL_S = 3.0  # the scheduler drops a worker whose heartbeats stop this long
+
+
 @pytest.fixture(scope="module")
 def backend(loop: Loop) -> Iterator[DaskBackend]:
     be = DaskBackend(2, warm=True)
     loop.run(be.start(), timeout=180)
+    # After the warm-up (numba's cache load competes for the GIL on a loaded machine): from
+    # now on a worker whose event loop is starved for 3 s is dropped.
+    be._cluster.scheduler.worker_ttl = WORKER_TTL_S
     yield be
     loop.run(be.close(), timeout=60)
 
@@ -47,6 +54,24 @@ def test_run_returns_the_planners_result(loop: Loop, backend: DaskBackend) -> No
     assert result.status is Status.SOLVED
     assert result.length == pytest.approx(4.0)
     assert backend.healthy()
+
+
+def test_a_long_numba_search_does_not_starve_the_workers_heartbeat(
+    loop: Loop, backend: DaskBackend
+) -> None:
+    """The numba kernels hold the GIL while they run (no ``nogil``), which would starve the
+    worker's event loop (dask#6324). The long ones are resumable and return to Python every
+    chunk (A*/Dijkstra every 8192 expansions, colonies every iteration), so a search that takes
+    several times the worker TTL (here 3 s) leaves the worker alive and the answer arrives."""
+    env = GridEnv.from_rows(["." * 2000] * 2000)
+    problem = Problem(env, (0.5, 0.5), (1999.5, 1999.5))
+    before = loop.run(worker_pids(backend))
+    t0 = time.monotonic()
+    result = loop.run(backend.run(task("dijkstra", problem, time_limit_s=120.0)), timeout=180)
+    took = time.monotonic() - t0
+    assert result.status is Status.SOLVED and result.expanded >= 3_900_000
+    assert loop.run(worker_pids(backend)) == before  # no worker was dropped or restarted
+    assert took > 3.0  # longer than the TTL (else this proves nothing on a fast machine)
 
 
 def test_invalid_input_comes_back_unchanged(loop: Loop, backend: DaskBackend) -> None:
