@@ -84,6 +84,9 @@ class DaskBackend:
                 processes=True,
                 asynchronous=True,
                 dashboard_address=None,
+                # no dashboard, and the scheduler's health/metrics HTTP server on a free port
+                # (it defaults to 8787, so a second cluster on the machine failed to start)
+                scheduler_kwargs={"dashboard": False, "dashboard_address": "127.0.0.1:0"},
                 host="127.0.0.1",
                 silence_logs=logging.WARNING,
             )

@@ -63,7 +63,8 @@ def execute(task: AnyTask, key: str) -> AnyResult:
 
     def flush() -> None:
         if batch:
-            message = {"task": task.task_id, "key": key, "pid": os.getpid(), "batch": batch}
+            # A copy: log_event serialises on the worker's event loop, later, from this thread.
+            message = {"task": task.task_id, "key": key, "pid": os.getpid(), "batch": batch[:]}
             worker.log_event(PROGRESS_TOPIC, message)
             batch.clear()
 
@@ -81,3 +82,9 @@ def execute(task: AnyTask, key: str) -> AnyResult:
         return plan_task(task, budget)
     finally:
         flush()
+
+
+def dask_setup(worker: Any) -> None:
+    """``dask worker --preload service.backends.dask_worker``: warm numba before the worker
+    joins (the ``WarmUp`` plugin the API registers would do it on joining, too)."""
+    warm_up()

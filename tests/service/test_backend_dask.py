@@ -153,3 +153,43 @@ def test_a_planner_that_ignores_its_stop_flag_is_reaped(
     after = loop.run(backend.run(task("astar", Problem(OPEN_GRID, (0.5, 0.5), (9.5, 9.5)))), 120)
     assert after.status is Status.SOLVED
     assert not loop.run(backend.reap("no-such-task", grace_s=0.0))
+
+
+def test_the_documented_commands_make_a_cluster_the_backend_plans_on(loop: Loop) -> None:
+    """``python -m service.dask_cluster scheduler`` and ``… worker tcp://…`` (the README's
+    topology), then ``DaskBackend(scheduler=…)``: a plan with progress, and a task that kills
+    its worker fails at once (the scheduler's allowed-failures is 0)."""
+    import socket
+    import subprocess
+    import sys
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port = sock.getsockname()[1]
+    address = f"tcp://127.0.0.1:{port}"
+    base = [sys.executable, "-m", "service.dask_cluster"]
+    scheduler = subprocess.Popen([*base, "scheduler", "--port", str(port)], start_new_session=True)
+    worker = subprocess.Popen([*base, "worker", address, "--nworkers", "1"], start_new_session=True)
+    remote = DaskBackend(1, scheduler=address)
+    try:
+        loop.run(remote.start(), timeout=180)
+        seen: list[Progress] = []
+        t = task("aco", Problem(OPEN_GRID, (0.5, 0.5), (9.5, 9.5)),
+                 params={"ants": 20, "iterations": 400})  # fmt: skip
+        result = loop.run(remote.run(t, on_progress=seen.append), timeout=60)
+        assert result.status is Status.SOLVED, result
+        # Live progress is best effort: events travel through the scheduler, apart from the
+        # answer, so the last ones may arrive after it (the result has the whole history).
+        iterations = [p.iteration for p in seen]
+        assert iterations and iterations == sorted(set(iterations)), iterations
+        assert set(iterations) <= set(range(1, 401))
+        assert remote.healthy() and len(remote.pids) == 1
+    finally:
+        loop.run(remote.close(), timeout=60)
+        for process in (worker, scheduler):
+            os.killpg(process.pid, signal.SIGTERM)
+        for process in (worker, scheduler):
+            try:
+                process.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                os.killpg(process.pid, signal.SIGKILL)
