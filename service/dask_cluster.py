@@ -37,12 +37,11 @@ def command(argv: list[str]) -> list[str]:
     worker.add_argument("--nworkers", type=int, default=os.cpu_count() or 1)
     args = parser.parse_args(argv)
     if args.part == "scheduler":
-        return [sys.executable, "-m", "dask", "scheduler", "--host", args.host,
-                "--port", str(args.port), "--no-dashboard"]  # fmt: skip
-    return [
-        sys.executable, "-m", "dask", "worker", args.scheduler, "--nthreads", "1", "--nworkers", str(args.nworkers),
-        "--preload", "service.backends.dask_worker", "--no-dashboard",
-    ]  # fmt: skip
+        scheduler_args = ["--host", args.host, "--port", str(args.port)]
+        return [sys.executable, "-m", "dask", "scheduler", *scheduler_args, "--no-dashboard"]
+    worker_args = ["--nthreads", "1", "--nworkers", str(args.nworkers)]
+    preload = ["--preload", "service.backends.dask_worker"]
+    return [sys.executable, "-m", "dask", "worker", args.scheduler, *worker_args, *preload]
 
 
 def main() -> None:
