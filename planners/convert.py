@@ -181,7 +181,8 @@ def grid_to_polygons(grid: GridEnv) -> PolygonEnv:
         x0 = ox + run_starts * r
         x1 = ox + run_ends * r
         y0 = oy + (h - run_rows - 1) * r
-        pieces.extend(shapely.box(x0, y0, x1, y0 + r))
+        y1 = oy + (h - run_rows) * r  # not y0 + r: rows must share their edges bit for bit
+        pieces.extend(shapely.box(x0, y0, x1, y1))
     # Pinch points: lattice points where exactly two diagonal blocked cells meet.
     quad = np.zeros((h + 1, w + 1, 4), dtype=bool)  # outside the grid is not an obstacle here
     quad[1:, 1:, 0] = blocked  # cell NW of lattice (i, j) is (i-1, j-1)

@@ -81,8 +81,12 @@ class PolygonEnv:
 
     @cached_property
     def scale(self) -> float:
+        """The map's size in metres: collision tolerances are relative to it, so a map much
+        smaller than a metre (a grid at 1 mm cells) keeps tolerances well below its cells.
+        Floored at 1e-6 of the coordinates' magnitude, where doubles still resolve it."""
         xmin, ymin, xmax, ymax = self.boundary.bounds
-        return float(max(xmax - xmin, ymax - ymin, 1.0))
+        magnitude = max(abs(xmin), abs(ymin), abs(xmax), abs(ymax))
+        return float(max(xmax - xmin, ymax - ymin, 1e-6 * magnitude, 1e-300))
 
     @cached_property
     def _free_tolerant(self) -> shapely.Geometry:

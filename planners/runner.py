@@ -271,11 +271,15 @@ def _run_local(
         result.best_iteration = result.convergence.best_iteration()
     if compare_optimal and result.length is not None:
         any_angle = spec.any_angle or spec.kind != "grid"
-        optimum = optimal_length(problem, any_angle=any_angle, budget=budget.remainder())
+        try:
+            optimum = optimal_length(problem, any_angle=any_angle, budget=budget.remainder())
+        except Exception as exc:  # the reference failing must not cost the good answer
+            optimum = None
+            result.warnings.append(f"optimum not computed: the reference planner failed ({exc})")
         if optimum is not None:
             result.optimal = optimum
             result.optimality_gap = metrics.optimality_gap(result.length, optimum)
-        else:
+        elif not any(w.startswith("optimum not computed") for w in result.warnings):
             result.warnings.append("optimum not computed within the time limit")
     return finish(result)
 
