@@ -26,8 +26,9 @@ class ProblemDetails(BaseModel):
     code: str = Field(
         description="Stable error code: VALIDATION_ERROR, LIMIT_EXCEEDED, INVALID_PLANNER, "
         "START_OUTSIDE_MAP, GOAL_OUTSIDE_MAP, START_OCCUPIED, GOAL_OCCUPIED, NO_VALID_PATH, "
-        "TIMEOUT, LOCAL_MINIMUM, QUEUE_FULL, NOT_FOUND, CONTENT_TOO_LARGE, UNSUPPORTED_MEDIA_TYPE, "
-        "WORKER_LOST, INTERNAL."
+        "TIMEOUT, LOCAL_MINIMUM, QUEUE_FULL, OVERLOADED, NOT_FOUND, CONTENT_TOO_LARGE, "
+        "UNSUPPORTED_MEDIA_TYPE, WORKER_LOST, UNAUTHENTICATED, RATE_LIMITED, REQUEST_TIMEOUT, "
+        "METHOD_NOT_ALLOWED, INTERNAL."
     )
     instance: str | None = Field(default=None, description="The request path.")
     errors: list[FieldError] | None = None

@@ -61,6 +61,9 @@ from service.worker import MapfTask
 log = logging.getLogger(__name__)
 
 MAX_WORKER_DEATHS = 2  # a job whose worker died this many times fails with WORKER_LOST
+# a job running while the service was killed this many times fails with INTERRUPTED (a job
+# that takes the whole service down must not do so forever); a restart is not a worker death
+MAX_RESTARTS = 5
 
 
 class Backend(Protocol):
@@ -158,6 +161,10 @@ class JobManager:
                 await self._finish(live, JobState.CANCELLED, error=self._cancelled(record.id))
             elif record.worker_deaths >= MAX_WORKER_DEATHS:
                 await self._finish(live, JobState.FAILED, error=self._worker_lost(record.id))
+            elif record.restarts >= MAX_RESTARTS:
+                detail = f"The service stopped {record.restarts} times while this job ran."
+                problem = self.codec.problem(record.id, "INTERRUPTED", detail)
+                await self._finish(live, JobState.FAILED, error=problem)
             else:
                 self._pending.append(record.id)
         if self._pending:
@@ -613,6 +620,7 @@ class WireCodec:
 
 JOB_PROBLEMS: dict[str, tuple[int, str]] = {
     "WORKER_LOST": (500, "Worker lost"),
+    "INTERRUPTED": (500, "Interrupted by service restarts"),
     "INTERNAL": (500, "Internal server error"),
 }
 

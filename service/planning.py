@@ -3,18 +3,23 @@
 The planner runs in a worker process, never on the event loop, under two clocks: the
 cooperative ``time_limit_s`` inside the planner's budget, and a hard cap (``time_limit_s`` +
 ``PLANNER_HARD_CAP_GRACE_S``) after which the request is answered ``TIMEOUT`` and the task's
-stop flag is set. A non-SOLVED status is raised as its problem (422 ``NO_VALID_PATH``, ...).
+stop flag is set; a request that never got a pool slot within that cap is ``503 OVERLOADED``
+(the service's fault, not the client's). A non-SOLVED status is raised as its problem (422
+``NO_VALID_PATH``, ...). ``until_disconnect`` cancels a plan whose client hung up, which stops
+its planner and frees its slot at once.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-from typing import Any
+from collections.abc import Awaitable
+from typing import Any, TypeVar
 
 from pydantic import TypeAdapter, ValidationError
 from pydantic_core import from_json
 from starlette.requests import Request
+from starlette.types import Message, Receive
 
 from planners.problem import PlanResult, Status
 from schemas.mapf import MapfRequestBase, mapf_request_adapter
@@ -25,6 +30,8 @@ from service.errors import ProblemError, field_error, from_status, from_validati
 from service.maps import resolve_map
 from service.settings import Settings
 from service.worker import AnyResult, AnyTask
+
+T = TypeVar("T")
 
 OFF_LOOP_MAP_SIZE = 50_000  # grid cells or polygon vertices; bigger maps are built in a thread
 OFF_LOOP_BODY_BYTES = 256 * 1024  # bigger bodies are parsed and validated in a thread
@@ -136,8 +143,12 @@ async def run_now(app_state: Any, task: AnyTask) -> AnyResult:
     hard_cap = task.time_limit_s + settings.hard_cap_grace_s
     jobs = getattr(app_state, "jobs", None)  # shares the pool's slots and queue limit with jobs
 
+    started = False  # did the task get a pool slot before the hard cap?
+
     async def run_in_slot() -> AnyResult:
+        nonlocal started
         async with jobs.slot() if jobs is not None else contextlib.nullcontext():
+            started = True
             try:
                 return await backend.run(task)
             except WorkerLost as exc:
@@ -151,6 +162,15 @@ async def run_now(app_state: Any, task: AnyTask) -> AnyResult:
         async with asyncio.timeout(hard_cap):  # unlike wait_for, no extra task per request
             return await run_in_slot()
     except TimeoutError:
+        if not started:  # overload, not the client's fault: it never reached a worker
+            retry = jobs.retry_after_s() if jobs is not None else 1
+            raise ProblemError(
+                503,
+                "OVERLOADED",
+                "Service overloaded",
+                f"No worker became free within the hard cap of {hard_cap:g} s; retry in {retry} s.",
+                headers={"Retry-After": str(retry)},
+            ) from None
         backend.cancel(task.task_id)
         reap = getattr(backend, "reap_later", None)  # killed if it ignores its stop flag
         if reap is not None:
@@ -184,3 +204,32 @@ def describe_status(status: Status, request: RequestBase) -> str:
     if status is Status.TIMEOUT:
         return "The planner ran out of time before it found a path."
     return status.value
+
+
+async def until_disconnect(work: Awaitable[T], receive: Receive) -> T | None:
+    """Await ``work`` while watching the connection (the body is read already): when the
+    client disconnects first, ``work`` is cancelled (its planner stopped, its pool slot or
+    queue place freed) and None is returned; the caller then sends nothing."""
+    task = asyncio.current_task()
+    assert task is not None
+    gone = False
+
+    def on_message(watch: asyncio.Task[Message]) -> None:
+        nonlocal gone
+        if not watch.cancelled() and watch.exception() is None:
+            if watch.result().get("type") == "http.disconnect":
+                gone = True
+                task.cancel()
+
+    watch = asyncio.ensure_future(receive())
+    watch.add_done_callback(on_message)
+    try:
+        return await work
+    except asyncio.CancelledError:
+        if gone:
+            task.uncancel()
+            return None
+        raise
+    finally:
+        watch.remove_done_callback(on_message)
+        watch.cancel()

@@ -22,7 +22,9 @@ as often as they like.
 from __future__ import annotations
 
 import os
+import select
 import sys
+import threading
 import time
 from collections import OrderedDict
 from dataclasses import dataclass, fields, is_dataclass, replace
@@ -196,13 +198,50 @@ def cached_map_keys() -> list[tuple[Any, ...]]:
     return _maps.keys()
 
 
-def initialize(progress: Any, cancel: Any, warm: bool, pids: Any = None) -> None:
-    """Pool initializer: keep the channels, then warm numba's compiled planners."""
+def initialize(
+    progress: Any, cancel: Any, warm: bool, pids: Any = None, service_pid: int | None = None
+) -> None:
+    """Pool initializer: die with the service, keep the channels, warm numba's planners."""
+    if service_pid is not None:
+        die_with(service_pid)
     _channels.progress = progress
     _channels.cancel = cancel
     _channels.pids = pids
     if warm:
         warm_up()
+
+
+def die_with(pid: int) -> None:
+    """End this worker as soon as process ``pid`` (the service) is gone, however it ended.
+
+    A worker's parent is the forkserver, not the service, and it holds both ends of the pool's
+    call queue, so it would never see EOF: after a SIGKILL of the service it would wait for
+    work forever (and keep the resource tracker alive). A daemon thread waits on a pidfd of
+    the service (readable when it exits; polled once a second where pidfds are unavailable)
+    and then ``os._exit``s. A parent-death signal is not used: it would also fire when only
+    the forkserver dies, failing the jobs of healthy workers.
+    """
+
+    def watch() -> None:
+        try:
+            fd = os.pidfd_open(pid)
+        except ProcessLookupError:
+            os._exit(0)
+        except (AttributeError, OSError):  # no pidfds (old kernel, not Linux): poll
+            while True:
+                time.sleep(1.0)
+                try:
+                    os.kill(pid, 0)
+                except ProcessLookupError:
+                    os._exit(0)
+                except PermissionError:
+                    pass
+        while True:
+            readable, _, _ = select.select([fd], [], [])
+            if readable:
+                os._exit(0)
+
+    threading.Thread(target=watch, name="die-with-service", daemon=True).start()
 
 
 def ping() -> int:

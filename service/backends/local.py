@@ -14,7 +14,10 @@
   is rebuilt once per breakage, so the next ``run`` works. A worker writes its pid into its
   task's slot of a shared int array when the task starts; ``WorkerLost.suspect`` is False for
   a task whose process was only terminated by the pool (SIGTERM) after another one died, so
-  callers can spare the innocent.
+  callers can spare the innocent; so are the tasks of a pool broken by the forkserver's death
+  (its workers' status pipes close, the workers live on).
+- Workers end when the service does (``service.worker.die_with``): a SIGKILL of the service
+  leaves no process behind.
 - A planner that ignores its stop flag past its hard cap (a conversion or graph build that
   never polls the budget) is reaped: ``reap_later`` sets the flag, waits a grace period, then
   kills the task's process; the pool is rebuilt and the other in-flight tasks fail as innocent.
@@ -63,6 +66,21 @@ class WorkerLost(Exception):
         self.suspect = suspect
 
 
+def forkserver_died() -> bool:
+    """Has multiprocessing's forkserver process ended? Its workers' status pipes close with
+    it, so the pool reads exit code 255 for workers that are still alive and breaks."""
+    from multiprocessing import forkserver
+
+    pid = getattr(getattr(forkserver, "_forkserver", None), "_forkserver_pid", None)
+    if not pid:
+        return False
+    try:  # not os.waitpid: multiprocessing reaps it itself when it starts a new one
+        state = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return True
+    return state in ("Z", "X")
+
+
 class _Generation:
     """One pool with its own progress queue and reader thread."""
 
@@ -75,7 +93,7 @@ class _Generation:
             max_workers=workers,
             mp_context=ctx,
             initializer=worker.initialize,
-            initargs=(self.progress, cancel, warm, pids),
+            initargs=(self.progress, cancel, warm, pids, os.getpid()),
         )
         self.stopping = threading.Event()
         self.exit_codes: dict[int, int | None] | None = None  # taken when the pool broke
@@ -103,6 +121,11 @@ class _Generation:
         if pid is None or pid not in self.exit_codes:
             return True
         code = self.exit_codes[pid]
+        if code == 255:  # what the pool reads when the forkserver's status pipe closed
+            for _ in range(50):  # its fds close a moment before it turns into a zombie
+                if forkserver_died():
+                    return False  # the worker lived on: innocent
+                time.sleep(0.01)
         return code is not None and code != -signal.SIGTERM
 
     def broken(self) -> bool:

@@ -12,7 +12,7 @@ from starlette.types import ASGIApp, Receive, Scope, Send
 from schemas.problems import ProblemDetails
 from schemas.requests import plan_request_adapter
 from schemas.results import PlanResultModel
-from service.planning import plan_now, read_plan_request
+from service.planning import plan_now, read_plan_request, until_disconnect
 
 router = APIRouter(prefix="/v1", tags=["planning"])
 
@@ -24,7 +24,11 @@ ERRORS: dict[int | str, dict[str, Any]] = {
         "(VALIDATION_ERROR, LIMIT_EXCEEDED, INVALID_PLANNER, START_/GOAL_ codes, "
         "NO_VALID_PATH, TIMEOUT, LOCAL_MINIMUM).",
     },
-    503: {"model": ProblemDetails, "description": "The worker died (WORKER_LOST); retry."},
+    503: {
+        "model": ProblemDetails,
+        "description": "Retry after the Retry-After seconds: the queue is full (QUEUE_FULL), no "
+        "worker became free within the hard cap (OVERLOADED), or the worker died (WORKER_LOST).",
+    },
 }
 
 
@@ -50,7 +54,9 @@ REQUEST_BODY = {
 async def plan(request: Request) -> Response:
     """Plan a path in the worker pool and answer the result (hard time cap)."""
     body = await read_plan_request(request)
-    wire = await plan_now(request.app.state, body)
+    wire = await until_disconnect(plan_now(request.app.state, body), request.receive)
+    if wire is None:  # the client hung up; its plan is cancelled
+        return Response(status_code=499)
     return _json_response(wire)
 
 
@@ -80,7 +86,10 @@ class PlanFastPath:
         request = Request(scope, receive)
         try:
             body = await read_plan_request(request)
-            response = _json_response(await plan_now(request.app.state, body))
+            wire = await until_disconnect(plan_now(request.app.state, body), receive)
+            if wire is None:  # the client hung up: its plan is cancelled, nobody to answer
+                return
+            response = _json_response(wire)
         except Exception as exc:
             handler = _handler_for(request.app.exception_handlers, exc)
             if handler is None:

@@ -46,6 +46,7 @@ class JobRecord:
     expires_at: float | None = None
     attempts: int = 0  # times the job was handed to a worker
     worker_deaths: int = 0  # times the process running it died (WORKER_LOST at 2)
+    restarts: int = 0  # times the service stopped while it ran (killed or crashed)
     cancel_requested: bool = False
     progress: dict[str, Any] | None = None  # {iteration, best_length, elapsed_ms}
     result: dict[str, Any] | None = None
@@ -151,8 +152,8 @@ class JobStore(ABC):
     async def recover(self) -> list[JobRecord]:
         """Jobs left queued or running by a previous process, oldest first.
 
-        Running ones are set back to queued with one more ``worker_deaths`` (the process that
-        ran them died), in one transaction.
+        Running ones are set back to queued with one more ``restarts`` (the service that ran
+        them stopped; no worker died), in one transaction.
         """
 
     @abstractmethod

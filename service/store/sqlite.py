@@ -4,14 +4,17 @@ Strategy: one connection owned by one dedicated thread; every call is a short tr
 submitted to that thread, so the event loop never waits on the disk and writes are serialised
 without locks of our own. ``synchronous=NORMAL`` in WAL mode makes a commit durable against a
 crash or SIGKILL of the service (the WAL is written before the commit returns); only an OS
-crash or power cut can lose the last transactions. ``PLANNER_DB_SYNCHRONOUS=FULL`` (the
-``synchronous`` argument) trades write latency for that last guarantee.
+crash or power cut can lose the last transactions. ``PLANNER_DB_SYNC=full`` (the
+``synchronous`` argument) fsyncs the WAL on every commit: an accepted job (202) then survives
+a power cut too, at the cost of one fsync per write (docs/operations.md has the figures).
+The file, its WAL and shared-memory files are created 0600, a new folder 0700.
 """
 
 from __future__ import annotations
 
 import asyncio
 import json
+import os
 import sqlite3
 import time
 from collections.abc import Callable
@@ -32,6 +35,23 @@ from service.store.base import (
 )
 
 T = TypeVar("T")
+SYNCHRONOUS = ("OFF", "NORMAL", "FULL", "EXTRA")
+
+
+def private_dir(path: Path) -> None:
+    """Create ``path`` (and parents) owner-only (0700); an existing folder is left as it is."""
+    if not path.exists():
+        path.mkdir(mode=0o700, parents=True, exist_ok=True)
+
+
+def private_file(path: Path) -> None:
+    """Create ``path`` empty and owner-only (0600) if missing; tighten an existing one."""
+    try:
+        os.close(os.open(path, os.O_WRONLY | os.O_CREAT, 0o600))
+        os.chmod(path, 0o600)
+    except PermissionError:  # not ours to change (a read-only mount): leave it
+        pass
+
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS jobs (
@@ -48,6 +68,7 @@ CREATE TABLE IF NOT EXISTS jobs (
     expires_at REAL,
     attempts INTEGER NOT NULL DEFAULT 0,
     worker_deaths INTEGER NOT NULL DEFAULT 0,
+    restarts INTEGER NOT NULL DEFAULT 0,
     cancel_requested INTEGER NOT NULL DEFAULT 0,
     progress TEXT,
     result TEXT,
@@ -74,7 +95,8 @@ _MAP_IN_USE = (
 
 _COLUMNS = (
     "seq, id, algorithm, request, request_hash, idempotency_key, state, created_at, started_at, "
-    "finished_at, expires_at, attempts, worker_deaths, cancel_requested, progress, result, error"
+    "finished_at, expires_at, attempts, worker_deaths, restarts, cancel_requested, progress, "
+    "result, error"
 )
 _LIVE = "(expires_at IS NULL OR expires_at > ?)"
 
@@ -102,10 +124,11 @@ def _record(row: tuple[Any, ...]) -> JobRecord:
         expires_at=row[10],
         attempts=row[11],
         worker_deaths=row[12],
-        cancel_requested=bool(row[13]),
-        progress=_loads(row[14]),
-        result=_loads(row[15]),
-        error=_loads(row[16]),
+        restarts=row[13],
+        cancel_requested=bool(row[14]),
+        progress=_loads(row[15]),
+        result=_loads(row[16]),
+        error=_loads(row[17]),
     )
 
 
@@ -123,8 +146,10 @@ def _map_record(row: tuple[Any, ...]) -> MapRecord:
 
 class SqliteJobStore(JobStore, MapStore):
     def __init__(self, path: str | Path, *, synchronous: str = "NORMAL") -> None:
+        if synchronous.upper() not in SYNCHRONOUS:
+            raise ValueError(f"synchronous must be one of {SYNCHRONOUS}, not {synchronous!r}")
         self.path = Path(path)
-        self.synchronous = synchronous
+        self.synchronous = synchronous.upper()
         self._thread: ThreadPoolExecutor | None = None
         self._db: sqlite3.Connection | None = None
 
@@ -137,12 +162,17 @@ class SqliteJobStore(JobStore, MapStore):
         return await asyncio.get_running_loop().run_in_executor(self._thread, fn, db)
 
     def _connect(self) -> sqlite3.Connection:
-        self.path.parent.mkdir(parents=True, exist_ok=True)
+        private_dir(self.path.parent)
+        for suffix in ("", "-wal", "-shm"):  # owner-only before SQLite creates them
+            private_file(self.path.with_name(self.path.name + suffix))
         db = sqlite3.connect(self.path, check_same_thread=False, isolation_level=None)
         db.execute("PRAGMA journal_mode=WAL")
         db.execute(f"PRAGMA synchronous={self.synchronous}")
         db.execute("PRAGMA busy_timeout=5000")
         db.executescript(_SCHEMA)
+        columns = {row[1] for row in db.execute("PRAGMA table_info(jobs)")}
+        if "restarts" not in columns:  # a store written before service restarts were counted
+            db.execute("ALTER TABLE jobs ADD COLUMN restarts INTEGER NOT NULL DEFAULT 0")
         return db
 
     async def open(self) -> None:
@@ -178,7 +208,7 @@ class SqliteJobStore(JobStore, MapStore):
             try:
                 cur = db.execute(
                     f"INSERT INTO jobs ({_COLUMNS.removeprefix('seq, ')}) "
-                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     (
                         job.id,
                         job.algorithm,
@@ -192,6 +222,7 @@ class SqliteJobStore(JobStore, MapStore):
                         job.expires_at,
                         job.attempts,
                         job.worker_deaths,
+                        job.restarts,
                         int(job.cancel_requested),
                         _dumps(job.progress),
                         _dumps(job.result),
@@ -237,6 +268,7 @@ class SqliteJobStore(JobStore, MapStore):
             job.expires_at,
             job.attempts,
             job.worker_deaths,
+            job.restarts,
             int(job.cancel_requested),
             _dumps(job.progress),
             _dumps(job.result),
@@ -247,8 +279,8 @@ class SqliteJobStore(JobStore, MapStore):
         def write(db: sqlite3.Connection) -> bool:
             cur = db.execute(
                 "UPDATE jobs SET state = ?, started_at = ?, finished_at = ?, expires_at = ?, "
-                "attempts = ?, worker_deaths = ?, cancel_requested = ?, progress = ?, "
-                "result = ?, error = ? WHERE id = ?",
+                "attempts = ?, worker_deaths = ?, restarts = ?, cancel_requested = ?, "
+                "progress = ?, result = ?, error = ? WHERE id = ?",
                 values,
             )
             return cur.rowcount == 1
@@ -289,7 +321,7 @@ class SqliteJobStore(JobStore, MapStore):
             with db:  # one transaction: every interrupted run is counted exactly once
                 db.execute("BEGIN IMMEDIATE")
                 db.execute(
-                    "UPDATE jobs SET state = 'queued', worker_deaths = worker_deaths + 1 "
+                    "UPDATE jobs SET state = 'queued', restarts = restarts + 1 "
                     "WHERE state = 'running'"
                 )
                 rows = db.execute(

@@ -116,9 +116,10 @@ def test_recover_requeues_running_jobs_counting_the_lost_run(where: Location) ->
 
     run(db, setup)
     recovered = run(db, lambda s: s.recover())
-    assert [(r.id, r.state, r.worker_deaths) for r in recovered] == [
-        ("queued", JobState.QUEUED, 0),
-        ("running", JobState.QUEUED, 1),
+    # a service restart is counted as such, not as a worker death (issue 12)
+    assert [(r.id, r.state, r.restarts, r.worker_deaths) for r in recovered] == [
+        ("queued", JobState.QUEUED, 0, 0),
+        ("running", JobState.QUEUED, 1, 0),
     ]
     done = run(db, lambda s: s.get("done"))
     assert done is not None and done.state is JobState.SUCCEEDED
