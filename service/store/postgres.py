@@ -69,6 +69,8 @@ MIGRATIONS: Sequence[str] = (
     CREATE INDEX jobs_unfinished_map ON jobs ((request -> 'map' ->> 'id'))
         WHERE state IN ('queued', 'running');
     """,
+    # issue 12: a service restart is counted apart from a worker death
+    "ALTER TABLE jobs ADD COLUMN restarts INTEGER NOT NULL DEFAULT 0",
 )
 _MAP_COLUMNS = "seq, id, kind, summary, body, bytes, created_at"
 _MAP_LOCK = 0x6D617073  # advisory lock id ("maps"): registration count and delete checks
@@ -76,7 +78,8 @@ _MIGRATION_LOCK = 0x706C616E  # advisory lock id ("plan")
 
 _COLUMNS = (
     "seq, id, algorithm, request, request_hash, idempotency_key, state, created_at, started_at, "
-    "finished_at, expires_at, attempts, worker_deaths, cancel_requested, progress, result, error"
+    "finished_at, expires_at, attempts, worker_deaths, restarts, cancel_requested, progress, "
+    "result, error"
 )
 _LIVE = "(expires_at IS NULL OR expires_at > %s)"
 
@@ -100,10 +103,11 @@ def _record(row: TupleRow) -> JobRecord:
         expires_at=row[10],
         attempts=row[11],
         worker_deaths=row[12],
-        cancel_requested=bool(row[13]),
-        progress=row[14],
-        result=row[15],
-        error=row[16],
+        restarts=row[13],
+        cancel_requested=bool(row[14]),
+        progress=row[15],
+        result=row[16],
+        error=row[17],
     )
 
 
@@ -192,6 +196,7 @@ class PostgresJobStore(JobStore, MapStore):
             job.expires_at,
             job.attempts,
             job.worker_deaths,
+            job.restarts,
             job.cancel_requested,
             _json(job.progress),
             _json(job.result),
@@ -206,7 +211,7 @@ class PostgresJobStore(JobStore, MapStore):
             # ON CONFLICT on the key only: an id collision still raises (never drop a job).
             cur = await conn.execute(
                 f"INSERT INTO jobs ({_COLUMNS.removeprefix('seq, ')}) VALUES "
-                "(%s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s) "
+                "(%s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s) "
                 "ON CONFLICT (idempotency_key) DO NOTHING RETURNING seq",
                 values,
             )
@@ -243,8 +248,8 @@ class PostgresJobStore(JobStore, MapStore):
         async with self.pool.connection() as conn:
             cur = await conn.execute(
                 "UPDATE jobs SET state = %s, started_at = %s, finished_at = %s, "
-                "expires_at = %s, attempts = %s, worker_deaths = %s, cancel_requested = %s, "
-                "progress = %s, result = %s, error = %s WHERE id = %s",
+                "expires_at = %s, attempts = %s, worker_deaths = %s, restarts = %s, "
+                "cancel_requested = %s, progress = %s, result = %s, error = %s WHERE id = %s",
                 (
                     job.state.value,
                     job.started_at,
@@ -252,6 +257,7 @@ class PostgresJobStore(JobStore, MapStore):
                     job.expires_at,
                     job.attempts,
                     job.worker_deaths,
+                    job.restarts,
                     job.cancel_requested,
                     _json(job.progress),
                     _json(job.result),
@@ -291,8 +297,7 @@ class PostgresJobStore(JobStore, MapStore):
     async def recover(self) -> list[JobRecord]:
         async with self.pool.connection() as conn, conn.transaction():
             await conn.execute(
-                "UPDATE jobs SET state = 'queued', worker_deaths = worker_deaths + 1 "
-                "WHERE state = 'running'"
+                "UPDATE jobs SET state = 'queued', restarts = restarts + 1 WHERE state = 'running'"
             )
             cur = await conn.execute(
                 f"SELECT {_COLUMNS} FROM jobs WHERE state = 'queued' ORDER BY seq"
