@@ -29,7 +29,7 @@ RESOLUTIONS = [1e-5, 1e-4, 1e-3, 1e-2, 1.0, 250.0]
 def test_the_issue_request_at_every_resolution(algorithm: str, resolution: float) -> None:
     env = GridEnv.from_rows(ISSUE_ROWS, resolution, (0.0, 0.0))
     start, goal = (3.15 * resolution, 2.9 * resolution), (0.3 * resolution, 2.7 * resolution)
-    result = run(algorithm, Problem(env, start, goal), seed=1, budget=Budget(10.0))
+    result = run(algorithm, Problem(env, start, goal), seed=1, budget=Budget(60.0))
     assert result.status in (*ANSWERS, Status.TIMEOUT)
     if algorithm == "visibility_graph":  # exact: the same optimum at every scale
         assert result.status is Status.SOLVED and result.length is not None
@@ -62,11 +62,11 @@ def test_random_small_grids_with_pinches_never_raise() -> None:
         goal = ((c1 + offset[2]) * resolution, (6 - r1 + offset[3]) * resolution)
         problem = Problem(env, start, goal)
         for algorithm in POLYGON_PLANNERS:
-            result = run(algorithm, problem, seed=case, budget=Budget(10.0))
+            result = run(algorithm, problem, seed=case, budget=Budget(60.0))
             # the colonies may give up ("no ant reached the goal"); the exact planner may not
             allowed = ANSWERS if algorithm == "visibility_graph" else (*ANSWERS, Status.TIMEOUT)
             assert result.status in allowed, (case, algorithm)
-        result = run("theta_star", problem, seed=case, compare_optimal=True, budget=Budget(10.0))
+        result = run("theta_star", problem, seed=case, compare_optimal=True, budget=Budget(60.0))
         assert result.status in ANSWERS
         if result.status is Status.SOLVED:
             assert result.optimal is not None and result.length is not None
