@@ -23,7 +23,7 @@ from service.compression import GunzipRequest
 from service.errors import PROBLEM_JSON
 from service.jobs import start_jobs
 from service.middleware import BodyLimit, CatchAll
-from service.routes import algorithms, health, jobs, mapf, maps, plan, ui
+from service.routes import algorithms, batch, health, jobs, mapf, maps, plan, ui
 from service.settings import Settings
 
 log = logging.getLogger("service")
@@ -80,6 +80,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(health.router)
     app.include_router(jobs.router)
     app.include_router(maps.router)
+    app.include_router(batch.router)
     app.include_router(ui.router)
     app.mount(ui.STATIC_URL, ui.static_files(), name="static")
     app.add_middleware(plan.PlanFastPath)  # POST /v1/plan without FastAPI's routing costs

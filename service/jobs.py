@@ -25,8 +25,9 @@ import math
 import time
 import uuid
 from collections import deque
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator, Awaitable, Callable
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 from typing import Any, Protocol
 
 from fastapi import FastAPI
@@ -34,8 +35,10 @@ from pydantic import ValidationError
 
 from planners.mapf.instance import MapfResult
 from planners.problem import InvalidInput, PlanResult, Progress, Status
+from schemas.batch import parse_batch
 from schemas.requests import parse_request
 from service.backends.local import Task, WorkerLost
+from service.batch import BatchControl, BatchOutcome, BatchTask, check_batch, run_batch
 from service.convert import failure_members, result_to_wire, to_task
 from service.errors import (
     INVALID_INPUT_TITLES,
@@ -85,7 +88,7 @@ class Codec(Protocol):
         """The backend task of a request; raises ``ProblemError``/``InvalidInput`` (422)."""
 
     def outcome(
-        self, job_id: str, request: dict[str, Any], result: PlanResult | MapfResult
+        self, job_id: str, request: dict[str, Any], result: PlanResult | MapfResult | BatchOutcome
     ) -> tuple[JobState, dict[str, Any] | None, dict[str, Any] | None]:
         """Final state, wire result and problem details of a planner's result."""
 
@@ -372,17 +375,24 @@ class JobManager:
                     self._pending.appendleft(record.id)
                 self._release()
 
-    async def _run_capped(self, live: _Live) -> PlanResult | MapfResult:
+    async def _run_capped(self, live: _Live) -> PlanResult | MapfResult | BatchOutcome:
         """``backend.run`` under the hard cap (time limit + grace): a planner that ignores its
         budget is reaped by the backend (its process killed) and the job fails with TIMEOUT."""
-        run = self.backend.run(live.task, on_progress=lambda p: self._on_progress(live, p))
+        on_progress = lambda p: self._on_progress(live, p)  # noqa: E731
+        run: Any
+        if isinstance(live.task, BatchTask):  # its items are spread over the pool
+            run = live.task.run(on_progress)
+        else:
+            run = self.backend.run(live.task, on_progress=on_progress)
         limit = getattr(live.task, "time_limit_s", None)
         grace = self.hard_cap_grace_s
         if grace is None or not isinstance(limit, int | float):
-            return await run
+            done: PlanResult | MapfResult | BatchOutcome = await run
+            return done
         cap = float(limit) + grace
         try:
-            return await asyncio.wait_for(run, cap)
+            capped: PlanResult | MapfResult | BatchOutcome = await asyncio.wait_for(run, cap)
+            return capped
         except TimeoutError:
             reap = getattr(self.backend, "reap_later", None)
             if reap is not None:
@@ -390,6 +400,13 @@ class JobManager:
             raise _HardCapExceeded(
                 f"No answer from the planner within the hard cap of {cap:g} s."
             ) from None
+
+    def _stop(self, live: _Live) -> None:
+        """Set the stop flag of a running job's task (every running item of a batch)."""
+        if isinstance(live.task, BatchTask):
+            live.task.control.stop(self.backend)
+        else:
+            self.backend.cancel(live.record.id)
 
     async def _worker_died(self, live: _Live, *, suspect: bool) -> bool:
         """Count the death if the job's own process died (or may have), then retry or fail."""
@@ -415,7 +432,7 @@ class JobManager:
 
     def _on_progress(self, live: _Live, progress: Progress) -> None:
         if live.record.cancel_requested:  # a cancel that raced the submission: say it again
-            self.backend.cancel(live.record.id)
+            self._stop(live)
         if live.record.state is not JobState.RUNNING:
             return
         live.record.progress = {
@@ -514,7 +531,7 @@ class JobManager:
                 self._pending.remove(job_id)
             await self._finish(live, JobState.CANCELLED, error=self._cancelled(record.id))
         else:
-            self.backend.cancel(job_id)
+            self._stop(live)
             await self._save(live)
         return record
 
@@ -525,7 +542,7 @@ class JobManager:
             live.deleted = True
             live.record.cancel_requested = True
             if live.record.state is JobState.RUNNING:
-                self.backend.cancel(job_id)
+                self._stop(live)
             else:
                 with contextlib.suppress(ValueError):
                     self._pending.remove(job_id)
@@ -548,16 +565,24 @@ class JobManager:
                 log.info("purged %d expired jobs", purged)
 
 
+def is_batch_request(request: dict[str, Any]) -> bool:
+    """A job request whose object has ``items`` is a batch (``POST /v1/batch``'s body)."""
+    return "items" in request
+
+
 class WireCodec:
     """The real conversions: ``service.convert`` with the job time cap, ``service.errors``."""
 
-    def __init__(self, settings: Settings, maps: MapRegistry) -> None:
+    def __init__(self, settings: Settings, maps: MapRegistry, backend: Any = None) -> None:
         self.settings = settings
         self.maps = maps
+        self.backend = backend
 
     async def task(
         self, job_id: str, request: dict[str, Any], parsed: Any = None
-    ) -> Task | MapfTask:
+    ) -> Task | MapfTask | BatchTask:
+        if is_batch_request(request):
+            return self._batch_task(job_id, request, parsed)
         if is_mapf_request(request):
             mapf = parsed if parsed is not None else parse_mapf(request)
             cap = self.settings.max_job_time_s
@@ -579,9 +604,45 @@ class WireCodec:
             registered=registered,
         )
 
+    def _batch_task(self, job_id: str, request: dict[str, Any], parsed: Any) -> BatchTask:
+        if parsed is None:
+            try:
+                parsed = parse_batch(request)
+            except ValidationError as exc:
+                raise from_validation_errors(exc.errors()) from None
+        cap = self.settings.max_job_time_s
+        check_batch(parsed, self.settings, time_cap_s=cap)  # 422 at submission
+        # the job holds one pool slot; its items take none of their own (jobs=None)
+        state = SimpleNamespace(
+            settings=self.settings, backend=self.backend, maps=self.maps, jobs=None
+        )
+        batch = parsed
+
+        control = BatchControl()
+
+        def run(on_progress: Callable[[Progress], None] | None) -> Awaitable[BatchOutcome]:
+            instance = f"/v1/jobs/{job_id}"
+            return run_batch(
+                state,
+                batch,
+                time_cap_s=cap,
+                instance=instance,
+                on_progress=on_progress,
+                control=control,
+            )
+
+        return BatchTask(job_id, float(batch.time_limit_s or cap), run, control)
+
     def outcome(
-        self, job_id: str, request: dict[str, Any], result: PlanResult | MapfResult
+        self,
+        job_id: str,
+        request: dict[str, Any],
+        result: PlanResult | MapfResult | BatchOutcome,
     ) -> tuple[JobState, dict[str, Any] | None, dict[str, Any] | None]:
+        if isinstance(result, BatchOutcome):  # the items' failures are their own problems
+            if result.cancelled:
+                return JobState.CANCELLED, result.wire, self.problem(job_id, "CANCELLED", "")
+            return JobState.SUCCEEDED, result.wire, None
         if isinstance(result, MapfResult):
             return self._mapf_outcome(job_id, request, result)
         wire = result_to_wire(result, include_field=bool(request.get("include_field")))
@@ -654,7 +715,7 @@ async def start_jobs(app: FastAPI, stack: contextlib.AsyncExitStack) -> JobManag
     manager = JobManager(
         store,
         app.state.backend,
-        WireCodec(settings, maps),
+        WireCodec(settings, maps, app.state.backend),
         workers=settings.workers,
         max_queue=settings.max_queue,
         job_ttl_s=settings.job_ttl_s,

@@ -22,6 +22,7 @@ from starlette.requests import Request
 from starlette.types import Message, Receive
 
 from planners.problem import PlanResult, Status
+from schemas.batch import BatchRequestBase, batch_request_adapter
 from schemas.mapf import MapfRequestBase, mapf_request_adapter
 from schemas.requests import RequestBase, plan_request_adapter
 from service.backends.local import LocalBackend, WorkerLost
@@ -59,10 +60,10 @@ async def read_mapf_request(request: Request) -> MapfRequestBase:
     return body
 
 
-async def read_job_request(request: Request) -> RequestBase | MapfRequestBase:
-    """The body of ``POST /v1/jobs``: a MAPF request when its object has ``agents``, else a
-    plan request (see ``read_request``)."""
-    body: RequestBase | MapfRequestBase = await read_request(request, None)
+async def read_job_request(request: Request) -> RequestBase | MapfRequestBase | BatchRequestBase:
+    """The body of ``POST /v1/jobs``: a MAPF request when its object has ``agents``, a batch
+    when it has ``items``, else a plan request (see ``read_request``)."""
+    body: RequestBase | MapfRequestBase | BatchRequestBase = await read_request(request, None)
     return body
 
 
@@ -96,7 +97,7 @@ async def read_request(request: Request, adapter: TypeAdapter[Any] | None) -> An
     if not body.strip():
         raise _not_json("A JSON request body is required.")
     if adapter is None:
-        adapter = mapf_request_adapter if _is_mapf_body(body) else plan_request_adapter
+        adapter = _job_adapter(body)
     try:
         if len(body) > OFF_LOOP_BODY_BYTES:
             return await asyncio.to_thread(adapter.validate_json, body)
@@ -105,15 +106,21 @@ async def read_request(request: Request, adapter: TypeAdapter[Any] | None) -> An
         raise from_validation_errors(exc.errors(include_url=False)) from None
 
 
-def _is_mapf_body(body: bytes) -> bool:
-    """A body whose top-level object has ``agents`` is a MAPF request (jobs take both)."""
-    if b'"agents"' not in body:
-        return False
-    try:
-        data = from_json(body)
-    except ValueError:
-        return False  # not JSON: the plan adapter reports it
-    return isinstance(data, dict) and "agents" in data
+def _job_adapter(body: bytes) -> TypeAdapter[Any]:
+    """Jobs take three bodies, told apart by a top-level member: ``agents`` (MAPF), ``items``
+    (a batch), else a plan request."""
+    keys: tuple[bytes, ...] = tuple(k for k in (b'"agents"', b'"items"') if k in body)
+    if keys:
+        try:
+            data = from_json(body)
+        except ValueError:
+            data = None  # not JSON: the plan adapter reports it
+        if isinstance(data, dict):
+            if "agents" in data:
+                return mapf_request_adapter
+            if "items" in data:
+                return batch_request_adapter
+    return plan_request_adapter
 
 
 async def plan_now(app_state: Any, request: RequestBase) -> dict[str, Any]:

@@ -17,6 +17,7 @@ from schemas.problems import ProblemDetails
 from service.errors import PROBLEM_JSON, ProblemError, field_error
 from service.jobs import JobManager
 from service.planning import read_job_request
+from service.routes.batch import BATCH_BODY_SCHEMA
 from service.routes.mapf import MAPF_BODY_SCHEMA
 from service.routes.plan import REQUEST_BODY_SCHEMA
 from service.store import JobRecord, JobState
@@ -39,7 +40,7 @@ _PROBLEM = {"model": ProblemDetails, "content": {PROBLEM_JSON: {}}}
 
 
 def _either(*schemas: dict[str, Any]) -> dict[str, Any]:
-    """One body schema of several (their ``$defs`` merged): a plan or a MAPF request."""
+    """One body schema of several (their ``$defs`` merged): a plan, MAPF or batch request."""
     defs: dict[str, Any] = {}
     members = []
     for schema in schemas:
@@ -52,7 +53,11 @@ def _either(*schemas: dict[str, Any]) -> dict[str, Any]:
 JOB_BODY = {
     "requestBody": {
         "required": True,
-        "content": {"application/json": {"schema": _either(REQUEST_BODY_SCHEMA, MAPF_BODY_SCHEMA)}},
+        "content": {
+            "application/json": {
+                "schema": _either(REQUEST_BODY_SCHEMA, MAPF_BODY_SCHEMA, BATCH_BODY_SCHEMA)
+            }
+        },
     }
 }
 
