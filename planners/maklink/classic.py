@@ -14,6 +14,7 @@ import numpy as np
 
 from planners.maklink.core import Colony, ColonyParams, distances, plan_colony
 from planners.maklink.graph import Maklink, Network
+from planners.maklink.kernels import OMEGA_NONE
 from planners.problem import Budget, PlanResult, Problem, Status
 
 
@@ -33,7 +34,11 @@ def plan(
         candidate[e[:, 0], e[:, 1]] = candidate[e[:, 1], e[:, 0]] = True
         evaporation = np.full((n, n), params.rho0)
         return Colony(
-            candidate, dist, np.ones((n, n)), global_factor=False, evaporation=lambda t: evaporation
+            candidate,
+            dist,
+            np.ones((n, n)),
+            omega_mode=OMEGA_NONE,
+            evaporation=lambda t: evaporation,
         )
 
     return plan_colony(problem, params, build, rng=rng, budget=budget)

@@ -18,7 +18,7 @@ from scipy.sparse.csgraph import connected_components
 
 from planners import metrics
 from planners.maklink.graph import Maklink, Network, build_maklink
-from planners.maklink.kernels import update_pheromone, walk_colony
+from planners.maklink.kernels import adjacency, deposit_path, update_pheromone, walk_colony
 from planners.params import param
 from planners.polygons import PolygonEnv
 from planners.problem import (
@@ -47,6 +47,26 @@ class ColonyParams:
         lt=1.0,
     )
     smooth: bool = param(False, doc="Drop path points whose neighbours see each other.")
+    deposit: str = param(
+        "paper",
+        doc="Who deposits after an iteration: 'paper' (every arriving ant Q/L_k, seed 003 "
+        "eq. (14)-(15)), 'iteration_best', 'best_so_far' or 'rank' (the 5 best ants of the "
+        "iteration by rank weight, plus the best so far) - our extension.",
+        choices=("paper", "iteration_best", "best_so_far", "rank"),
+    )
+    pheromone_bounds: bool = param(
+        False,
+        doc="MAX-MIN bounds (our extension): τ starts at, and stays within, "
+        "[τ_max / tau_ratio, τ_max], τ_max = Q / (ρ0 · L_best); off = seed 003 (τ0, no bounds).",
+    )
+    tau_ratio: float = param(50.0, doc="τ_max / τ_min when pheromone_bounds is on.", gt=1.0, le=1e6)
+    restart_after: int = param(
+        0,
+        doc="Reset τ to τ_max after this many iterations without a shorter path "
+        "(0 = never, as seed 003; our extension, needs pheromone_bounds).",
+        ge=0,
+        le=10000,
+    )
 
 
 @dataclass(frozen=True)
@@ -57,7 +77,7 @@ class Colony:
     candidate: np.ndarray  # (N, N) bool: j may follow i
     dist: np.ndarray  # (N, N) Euclidean distances
     gamma: np.ndarray  # (N, N) obstacle-avoidance factor γ_ij (1 for the classic colony)
-    global_factor: bool  # ω_j = M_current / M_max in the heuristic (improved) or 0 (classic)
+    omega_mode: int  # kernels.OMEGA_*: ω in the heuristic γ/(d_ij + ω·d_jT)
     evaporation: Callable[[int], np.ndarray]  # ρ_ij for the 0-based iteration t
 
     @property
@@ -160,11 +180,14 @@ def _run_colony(
     n_iter = params.iterations
     tau = np.full((n, n), params.tau0)
     gamma_beta = colony.gamma**params.beta
+    indptr, indices = adjacency(colony.candidate)
     goal_dist = colony.dist[:, colony.goal].copy()
     paths = np.full((params.ants, n), -1, dtype=np.int64)
     lengths = np.full(params.ants, np.inf)
     history = Convergence.empty(n_iter)
-    best_length, best_nodes = np.inf, np.zeros(0, dtype=np.int64)
+    best_length, best_path = np.inf, np.full(n, -1, dtype=np.int64)
+    bounded = params.pheromone_bounds
+    improved_at = 0  # iteration of the last new best (for stagnation restarts)
     status: Status | None = None
     done = 0
     for t in range(n_iter):
@@ -173,23 +196,34 @@ def _run_colony(
             break
         uniforms = rng.random((params.ants, n))
         walk_colony(
-            tau**params.alpha, gamma_beta, colony.candidate, colony.dist, goal_dist,
-            colony.global_factor, params.beta, colony.start, colony.goal, uniforms, paths,
-            lengths,
+            tau**params.alpha * gamma_beta, indptr, indices, colony.dist, goal_dist,
+            colony.omega_mode, params.beta, colony.start, colony.goal, uniforms, paths, lengths,
         )  # fmt: skip
         arrived = np.isfinite(lengths)
+        first_best = not np.isfinite(best_length)
         if arrived.any():
             k = int(np.argmin(lengths))
             if lengths[k] < best_length:
                 best_length = float(lengths[k])
-                best_nodes = paths[k][paths[k] >= 0].copy()
+                best_path = paths[k].copy()
+                improved_at = t
             history.iteration_best[t] = lengths[k]
             history.mean_length[t] = lengths[arrived].mean()
         if np.isfinite(best_length):
             history.best_length[t] = best_length
         history.arrived_fraction[t] = arrived.mean()
         history.elapsed_ms[t] = budget.elapsed_ms()
-        update_pheromone(tau, colony.evaporation(t), paths, lengths, params.Q)
+        evaporation = colony.evaporation(t)
+        if bounded and np.isfinite(best_length):
+            tau_max = params.Q / (params.rho0 * best_length)
+            if first_best or (params.restart_after and t - improved_at >= params.restart_after):
+                tau.fill(tau_max)  # MAX-MIN start (and restart): every edge equally attractive
+                improved_at = t
+            else:
+                _deposit(tau, evaporation, paths, lengths, best_path, best_length, params)
+                np.clip(tau, tau_max / params.tau_ratio, tau_max, out=tau)
+        else:
+            _deposit(tau, evaporation, paths, lengths, best_path, best_length, params)
         done = t + 1
         budget.report(done, best_length if np.isfinite(best_length) else None)
     convergence = history.truncated(done)
@@ -201,6 +235,7 @@ def _run_colony(
     result = PlanResult(Status.SOLVED, convergence=convergence, graph=graph)
     if status is not None:
         result.warnings.append(f"stopped after {done} of {n_iter} iterations ({status.value})")
+    best_nodes = best_path[best_path >= 0]
     path = network.nodes[best_nodes]
     graph["path_nodes"] = best_nodes.tolist()
     if params.smooth:
@@ -209,3 +244,37 @@ def _run_colony(
         result.raw = RawPath(raw, metrics.length(raw), metrics.turns(raw))
     result.path = path
     return result
+
+
+_RANKED = 5  # ants of the iteration that deposit under deposit="rank" (w = 6 of Bullnheimer)
+
+
+def _deposit(
+    tau: np.ndarray,
+    evaporation: np.ndarray,
+    paths: np.ndarray,
+    lengths: np.ndarray,
+    best_path: np.ndarray,
+    best_length: float,
+    params: ColonyParams,
+) -> None:
+    """Evaporate, then deposit as ``params.deposit`` says (seed 003's eq. (13)–(15) for
+    'paper')."""
+    if params.deposit == "paper":
+        update_pheromone(tau, evaporation, paths, lengths, params.Q)
+        return
+    tau *= 1.0 - evaporation
+    if not np.isfinite(best_length):
+        return
+    if params.deposit == "best_so_far":
+        deposit_path(tau, best_path, params.Q / best_length)
+    elif params.deposit == "iteration_best":
+        k = int(np.argmin(lengths))
+        if np.isfinite(lengths[k]):
+            deposit_path(tau, paths[k], params.Q / lengths[k])
+    else:  # rank-based elitist ant system (Bullnheimer, Hartl & Strauss 1999)
+        order = np.argsort(lengths, kind="stable")[:_RANKED]
+        for r, k in enumerate(order.tolist()):
+            if np.isfinite(lengths[k]):
+                deposit_path(tau, paths[k], (_RANKED - r) * params.Q / lengths[k])
+        deposit_path(tau, best_path, (_RANKED + 1) * params.Q / best_length)

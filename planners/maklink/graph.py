@@ -16,6 +16,7 @@ Repairs and choices (ALGORITHMS.md §3):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from functools import cached_property
 from typing import Any
@@ -150,7 +151,7 @@ def build_maklink(env: PolygonEnv) -> Maklink:
     """Prepare the workspace (convex hulls, merged) and split its free space into convex
     regions by free links (triangulate, then drop redundant links longest first)."""
     workspace = convex_workspace(env)
-    free = workspace.free
+    free = _with_boundary_feet(workspace)
     triangles = shapely.get_parts(shapely.constrained_delaunay_triangles(free))
     triangles = triangles[shapely.area(triangles) > 0]
     if len(triangles) == 0:
@@ -179,6 +180,68 @@ def build_maklink(env: PolygonEnv) -> Maklink:
     )
 
 
+def _with_boundary_feet(workspace: PolygonEnv) -> shapely.Geometry:
+    """Free space with the feet of the perpendiculars from every obstacle vertex to every
+    workspace edge inserted into its rings (where the perpendicular is free), so that free links
+    may end anywhere on the boundary, as in seed 003's Fig. 2, not only at its corners."""
+    free = workspace.free
+    if not workspace.obstacles or free.is_empty:
+        return free
+    ring = np.asarray(workspace.boundary.exterior.coords)
+    a, b = ring[:-1], ring[1:]  # workspace edges a -> b
+    vertices = np.unique(
+        np.vstack([np.asarray(p.exterior.coords)[:-1] for p in workspace.obstacles]), axis=0
+    )
+    span = b - a
+    # Strategy: all vertex x edge pairs at once; keep feet strictly inside an edge, away from
+    # the vertex, whose perpendicular stays in free space.
+    t = np.einsum("vek,ek->ve", vertices[:, None, :] - a[None], span) / np.einsum(
+        "ek,ek->e", span, span
+    )
+    feet = a[None] + t[..., None] * span[None]
+    tol = TOLERANCE * workspace.scale
+    inside = (t > 0) & (t < 1)
+    v_idx, e_idx = np.nonzero(inside)
+    foot = feet[v_idx, e_idx]
+    far = np.hypot(*(foot - vertices[v_idx]).T) > tol
+    v_idx, e_idx, foot = v_idx[far], e_idx[far], foot[far]
+    if len(foot) == 0:
+        return free
+    ok = workspace.segments_free(vertices[v_idx], foot)
+    foot = np.unique(foot[ok], axis=0)
+    return _rebuild(free, foot, tol)
+
+
+def _rebuild(free: shapely.Geometry, points: np.ndarray, tol: float) -> shapely.Geometry:
+    parts = [_insert_points(part, points, tol) for part in getattr(free, "geoms", [free])]
+    return parts[0] if len(parts) == 1 else shapely.MultiPolygon(parts)
+
+
+def _insert_points(polygon: Polygon, points: np.ndarray, tol: float) -> Polygon:
+    """``polygon`` with each of ``points`` that lies on an exterior edge inserted as a vertex
+    (the points lie on the workspace boundary, so never on a hole)."""
+
+    def ring(coords: np.ndarray) -> np.ndarray:
+        a, b = coords[:-1], coords[1:]
+        span = b - a
+        length2 = np.einsum("ek,ek->e", span, span)
+        rel = points[:, None, :] - a[None]
+        t = np.einsum("pek,ek->pe", rel, span) / length2
+        offset = np.abs(_cross(span[None], rel)) / np.sqrt(length2)
+        on = (t > 0) & (t < 1) & (offset <= tol)
+        out = []
+        for e in range(len(a)):
+            out.append(a[e])
+            hits = np.flatnonzero(on[:, e])
+            if len(hits):
+                order = hits[np.argsort(t[hits, e])]
+                out.extend(points[order])
+        out.append(coords[-1])
+        return np.array(out)
+
+    return Polygon(ring(np.asarray(polygon.exterior.coords)), list(polygon.interiors))
+
+
 def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
     return np.asarray(u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0])
 
@@ -201,13 +264,14 @@ def _hertel_mehlhorn(
     root = list(range(len(tri)))
     cycles: dict[int, list[int]] = {t: list(v) for t, v in enumerate(tri.tolist())}
     kept: list[tuple[int, int]] = []
+    coords = points.tolist()  # plain floats: the seam test runs once per diagonal
     for k in order.tolist():
         (u, v), (t1, t2) = diagonals[k]
         ra, rb = _find(root, t1), _find(root, t2)
         if ra == rb:
             continue
         merged = _merge(cycles[ra], cycles[rb], u, v)
-        if merged is not None and _convex_at_seam(points, merged, u, v):
+        if merged is not None and _convex_at_seam(coords, merged, u, v):
             root[rb] = ra
             cycles[ra] = merged
             del cycles[rb]
@@ -231,13 +295,14 @@ def _merge(a: list[int], b: list[int], u: int, v: int) -> list[int] | None:
     return merged if len(set(merged)) == len(merged) else None
 
 
-def _convex_at_seam(points: np.ndarray, cycle: list[int], u: int, v: int) -> bool:
+def _convex_at_seam(points: list[list[float]], cycle: list[int], u: int, v: int) -> bool:
     """The merged cycle turns left (or goes straight) at both ends of the removed diagonal."""
     n = len(cycle)
     for w in (u, v):
         i = cycle.index(w)
-        p, q, r = points[cycle[i - 1]], points[w], points[cycle[(i + 1) % n]]
-        e1, e2 = q - p, r - q
-        if _cross(e1, e2) < -_CONVEX_EPS * float(np.hypot(*e1) * np.hypot(*e2)):
+        (px, py), (qx, qy), (rx, ry) = points[cycle[i - 1]], points[w], points[cycle[(i + 1) % n]]
+        e1x, e1y, e2x, e2y = qx - px, qy - py, rx - qx, ry - qy
+        cross = e1x * e2y - e1y * e2x
+        if cross < -_CONVEX_EPS * math.hypot(e1x, e1y) * math.hypot(e2x, e2y):
             return False
     return True

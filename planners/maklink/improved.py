@@ -26,6 +26,7 @@ import shapely
 
 from planners.maklink.core import Colony, ColonyParams, chunked, distances, plan_colony
 from planners.maklink.graph import Maklink, Network
+from planners.maklink.kernels import OMEGA_GOAL, OMEGA_PAPER
 from planners.params import param
 from planners.problem import Budget, PlanResult, Problem, Status
 
@@ -40,6 +41,12 @@ class MaklinkParams(ColonyParams):
     )
     gamma_min: float = param(
         0.05, doc="Floor γ_min of γ_ij for edges that touch an obstacle.", gt=0.0, le=1.0
+    )
+    global_factor: str = param(
+        "paper",
+        doc="ω in η = γ/(d_ij + ω·d_jT): 'paper' (ω = M_current/M_max, seed 003 eq. (11)) or "
+        "'goal' (ω = 1, goal-directed from the first step; our extension).",
+        choices=("paper", "goal"),
     )
 
 
@@ -98,4 +105,10 @@ def visible_colony(
         # ρ_ij(t) = min(ρ_max, ρ0·(1 + N_current/N_max)·(2 − γ_ij)), N_current = t + 1.
         return np.minimum(rho_max, rho0 * (1.0 + (t + 1) / n_iter) * (2.0 - gamma))
 
-    return Colony(candidate, dist, gamma, global_factor=True, evaporation=evaporation)
+    return Colony(
+        candidate,
+        dist,
+        gamma,
+        omega_mode=OMEGA_PAPER if params.global_factor == "paper" else OMEGA_GOAL,
+        evaporation=evaporation,
+    )

@@ -1,4 +1,4 @@
-"""Compiled ant walks and pheromone updates on a small dense graph (seed 003, §3).
+"""Compiled ant walks and pheromone deposits on a small dense graph (seed 003, §3).
 
 Shared by ``aco_maklink_classic`` and ``aco_maklink``: an ant at node ``i`` picks an unvisited
 candidate ``j`` with probability ∝ ``τ_ij^α · γ_ij^β / (d_ij + ω·d_jT)^β`` (the classic colony
@@ -11,15 +11,27 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+OMEGA_NONE = 0  # ω = 0: η = γ/d_ij (the classic colony)
+OMEGA_PAPER = 1  # ω_j = M_current / M_max (seed 003's dynamic global factor)
+OMEGA_GOAL = 2  # ω = 1: η = γ/(d_ij + d_jT), goal-directed from the first step (our extension)
+
+
+def adjacency(candidate: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """CSR form ``(indptr, indices)`` of a boolean candidate matrix, columns ascending."""
+    rows, cols = np.nonzero(candidate)
+    indptr = np.zeros(len(candidate) + 1, dtype=np.int64)
+    np.cumsum(np.bincount(rows, minlength=len(candidate)), out=indptr[1:])
+    return indptr, cols.astype(np.int64)
+
 
 @njit(cache=True)
 def walk_colony(
-    tau_alpha: np.ndarray,  # (N, N) τ^α
-    gamma_beta: np.ndarray,  # (N, N) γ^β
-    candidate: np.ndarray,  # (N, N) bool: j may follow i
+    attraction: np.ndarray,  # (N, N) τ_ij^α · γ_ij^β
+    indptr: np.ndarray,  # (N + 1,) CSR candidates: j may follow i for j in
+    indices: np.ndarray,  # indices[indptr[i]:indptr[i + 1]] (ascending)
     dist: np.ndarray,  # (N, N) Euclidean distances
     goal_dist: np.ndarray,  # (N,) straight distance to T
-    global_factor: bool,  # ω_j = M_current / M_max (improved) or 0 (classic)
+    omega_mode: int,  # OMEGA_NONE, OMEGA_PAPER or OMEGA_GOAL
     beta: float,
     start: int,
     goal: int,
@@ -40,16 +52,23 @@ def walk_colony(
         steps = 1
         total = 0.0
         while current != goal:
-            omega = steps / n if global_factor else 0.0
+            if omega_mode == OMEGA_PAPER:
+                omega = steps / n
+            elif omega_mode == OMEGA_GOAL:
+                omega = 1.0
+            else:
+                omega = 0.0
+            lo, hi = indptr[current], indptr[current + 1]
             weight_sum = 0.0
             count = 0
-            for j in range(n):
+            for s in range(lo, hi):
+                j = indices[s]
                 w = 0.0
-                if candidate[current, j] and not visited[j]:
+                if not visited[j]:
                     count += 1
                     d = max(dist[current, j] + omega * goal_dist[j], d_floor)
-                    w = tau_alpha[current, j] * gamma_beta[current, j] * d ** (-beta)
-                weights[j] = w
+                    w = attraction[current, j] * d ** (-beta)
+                weights[s - lo] = w
                 weight_sum += w
             if count == 0:
                 break  # dead end: the ant is discarded for this iteration
@@ -57,18 +76,18 @@ def walk_colony(
             if weight_sum > 0.0:
                 target = uniforms[k, steps - 1] * weight_sum
                 acc = 0.0
-                for j in range(n):
-                    if weights[j] > 0.0:
-                        acc += weights[j]
-                        nxt = j
+                for s in range(lo, hi):
+                    if weights[s - lo] > 0.0:
+                        acc += weights[s - lo]
+                        nxt = indices[s]
                         if acc > target:
                             break
             else:  # every weight underflowed: choose uniformly among the candidates
                 pick = min(int(uniforms[k, steps - 1] * count), count - 1)
-                for j in range(n):
-                    if candidate[current, j] and not visited[j]:
+                for s in range(lo, hi):
+                    if not visited[indices[s]]:
                         if pick == 0:
-                            nxt = j
+                            nxt = indices[s]
                             break
                         pick -= 1
             total += dist[current, nxt]
@@ -87,18 +106,23 @@ def update_pheromone(
     lengths: np.ndarray,
     deposit: float,  # Q
 ) -> None:
-    """``τ_ij ← (1 − ρ_ij)·τ_ij + Σ_k Q/L_k`` over the edges of every arriving ant (undirected)."""
+    """Seed 003's eq. (13)–(15): ``τ_ij ← (1 − ρ_ij)·τ_ij + Σ_k Q/L_k`` over the edges of every
+    arriving ant (undirected)."""
     n = tau.shape[0]
     for i in range(n):
         for j in range(n):
             tau[i, j] *= 1.0 - evaporation[i, j]
     for k in range(paths.shape[0]):
-        if not np.isfinite(lengths[k]) or lengths[k] <= 0.0:
-            continue
-        amount = deposit / lengths[k]
-        for s in range(paths.shape[1] - 1):
-            a, b = paths[k, s], paths[k, s + 1]
-            if b < 0:
-                break
-            tau[a, b] += amount
-            tau[b, a] += amount
+        if np.isfinite(lengths[k]) and lengths[k] > 0.0:
+            deposit_path(tau, paths[k], deposit / lengths[k])
+
+
+@njit(cache=True)
+def deposit_path(tau: np.ndarray, path: np.ndarray, amount: float) -> None:
+    """Add ``amount`` to both directions of every edge of ``path`` (node ids, -1 padded)."""
+    for s in range(path.shape[0] - 1):
+        a, b = path[s], path[s + 1]
+        if a < 0 or b < 0:
+            break
+        tau[a, b] += amount
+        tau[b, a] += amount

@@ -11,6 +11,7 @@ import shapely
 from shapely.geometry import LineString, Polygon, box
 
 from planners.convert import grid_to_polygons
+from planners.generate import random_polygon_map
 from planners.grid import GridEnv
 from planners.maklink.graph import Maklink, build_maklink, convex_workspace
 from planners.polygons import PolygonEnv
@@ -118,25 +119,59 @@ def test_every_network_edge_is_collision_free(maklink: Maklink) -> None:
     assert np.allclose(network.nodes[: len(maklink.links)], maklink.links.mean(axis=1))
 
 
-def test_centred_square_has_the_four_corner_links() -> None:
+def test_centred_square_has_four_perpendicular_boundary_links() -> None:
+    """Links end anywhere on the workspace boundary (seed 003's Fig. 2): each corner of the
+    square reaches the wall straight across, a pinwheel of four 4 m links (not the 5.66 m
+    diagonals to the workspace corners)."""
     maklink = build_maklink(MAPS["centred_square"])
     links = {tuple(sorted(map(tuple, link))) for link in maklink.links.tolist()}
     assert links == {
-        ((0.0, 0.0), (4.0, 4.0)),
-        ((0.0, 10.0), (4.0, 6.0)),
-        ((6.0, 4.0), (10.0, 0.0)),
-        ((6.0, 6.0), (10.0, 10.0)),
+        ((0.0, 4.0), (4.0, 4.0)),
+        ((4.0, 6.0), (4.0, 10.0)),
+        ((6.0, 0.0), (6.0, 4.0)),
+        ((6.0, 6.0), (10.0, 6.0)),
     }
     assert sorted(Polygon(r).area for r in maklink.regions) == [24.0] * 4
-    # S and T in opposite trapezoids: 2 links each, no common region.
+    # S and T in opposite rectangles: 2 links each, no common region.
     network = maklink.network((5.0, 1.0), (5.0, 9.0))
     assert len(network.nodes) == 6
     assert len(network.edges) == 4 * 1 + 2 * 2  # one pair per region + S and T to their links
 
 
+def boundary_links(maklink: Maklink) -> tuple[np.ndarray, np.ndarray]:
+    """For links with exactly one end on the workspace boundary: their lengths, and the
+    distance from their other end to the boundary (the shortest possible boundary link)."""
+    ring = maklink.workspace.boundary.exterior
+    tol = 1e-9 * maklink.workspace.scale
+    ends = maklink.links.reshape(-1, 2)
+    on = (shapely.distance(ring, shapely.points(ends)) <= tol).reshape(-1, 2)
+    one = on.sum(axis=1) == 1
+    inner = np.where(on[one, :1], maklink.links[one, 1], maklink.links[one, 0])
+    lengths = np.hypot(*(maklink.links[one, 0] - maklink.links[one, 1]).T)
+    return lengths, shapely.distance(ring, shapely.points(inner))
+
+
+def test_boundary_links_are_short_on_generated_maps() -> None:
+    """On maps of 15-30 obstacles most boundary links are the perpendicular from an obstacle
+    vertex to the nearest wall; corner-only links were 3.2x that length at the median."""
+    ratios, at_corner = [], 0
+    for seed in range(8):
+        spec = random_polygon_map(seed)
+        maklink = build_maklink(PolygonEnv.from_spec(spec["obstacles"], bounds=spec["bounds"]))
+        lengths, shortest = boundary_links(maklink)
+        ratios.extend((lengths / shortest).tolist())
+        corners = np.asarray(maklink.workspace.boundary.exterior.coords)
+        ends = maklink.links.reshape(-1, 2)
+        at_corner += int((np.hypot(*(ends[:, None] - corners[None]).T) < 1e-9).any(axis=0).sum())
+    assert len(ratios) > 100
+    assert np.median(ratios) <= 1.0 + 1e-9
+    assert np.percentile(ratios, 75) <= 1.5
+    assert at_corner <= 0.05 * len(ratios)
+
+
 def test_start_on_a_link_joins_both_regions() -> None:
     maklink = build_maklink(MAPS["centred_square"])
-    assert len(maklink.regions_of((2.0, 2.0))) == 2
+    assert len(maklink.regions_of((2.0, 4.0))) == 2
     assert len(maklink.regions_of((5.0, 1.0))) == 1
 
 

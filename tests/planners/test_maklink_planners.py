@@ -14,7 +14,14 @@ import pytest
 from planners.grid import GridEnv
 from planners.maklink.classic import MaklinkClassicParams
 from planners.maklink.improved import MaklinkParams
-from planners.maklink.kernels import update_pheromone, walk_colony
+from planners.maklink.kernels import (
+    OMEGA_GOAL,
+    OMEGA_NONE,
+    OMEGA_PAPER,
+    adjacency,
+    update_pheromone,
+    walk_colony,
+)
 from planners.params import build_params
 from planners.polygons import PolygonEnv
 from planners.problem import Budget, InvalidInput, Problem, Status
@@ -67,7 +74,19 @@ def test_walk_picks_by_roulette_on_tau_eta() -> None:
     uniforms = np.array([[0.74, 0.0, 0.0, 0.0], [0.76, 0.0, 0.0, 0.0]])
     paths = np.full((2, 4), -1, dtype=np.int64)
     lengths = np.zeros(2)
-    walk_colony(ones, ones, candidate, dist, dist[:, 3], False, 1.0, 0, 3, uniforms, paths, lengths)
+    walk_colony(
+        ones,
+        *adjacency(candidate),
+        dist,
+        dist[:, 3],
+        OMEGA_NONE,
+        1.0,
+        0,
+        3,
+        uniforms,
+        paths,
+        lengths,
+    )
     assert paths.tolist() == [[0, 1, 3, -1], [0, 2, 3, -1]]
     assert lengths.tolist() == [6.0, 6.0]
 
@@ -82,9 +101,18 @@ def test_walk_global_factor_and_gamma_enter_the_heuristic() -> None:
     lengths = np.zeros(1)
     # ω = 1/4 at the first step: w1 = (1/9)/2.25 = 0.0494, w2 = 1/3.75 = 0.267 → node 2 (P = 0.84).
     walk_colony(
-        ones, gamma_beta, candidate, dist, dist[:, 3], True, 1.0, 0, 3, uniforms, paths, lengths
-    )
+        gamma_beta, *adjacency(candidate), dist, dist[:, 3], OMEGA_PAPER, 1.0, 0, 3, uniforms,
+        paths, lengths,
+    )  # fmt: skip
     assert paths[0].tolist() == [0, 2, 3, -1]
+    # ω = 1 ('goal'): w1 = (1/9)/6 = 0.0185, w2 = 1/6 = 0.167 → node 2 from u = 0.5 as well;
+    # u = 0.05 picks node 1 (P = 0.1).
+    uniforms[0, 0] = 0.05
+    walk_colony(
+        gamma_beta, *adjacency(candidate), dist, dist[:, 3], OMEGA_GOAL, 1.0, 0, 3, uniforms,
+        paths, lengths,
+    )  # fmt: skip
+    assert paths[0].tolist() == [0, 1, 3, -1]
 
 
 def test_dead_end_ant_is_discarded() -> None:
@@ -94,8 +122,9 @@ def test_dead_end_ant_is_discarded() -> None:
     paths = np.full((1, 4), -1, dtype=np.int64)
     lengths = np.zeros(1)
     walk_colony(
-        ones, ones, candidate, dist, dist[:, 3], False, 1.0, 0, 3, np.zeros((1, 4)), paths, lengths
-    )
+        ones, *adjacency(candidate), dist, dist[:, 3], OMEGA_NONE, 1.0, 0, 3, np.zeros((1, 4)),
+        paths, lengths,
+    )  # fmt: skip
     assert lengths[0] == np.inf
 
 
@@ -263,9 +292,10 @@ def test_factory_map_works_with_the_exact_planners(name: str, optimum: float) ->
 
 def test_goal_beside_an_obstacle_is_not_postponed() -> None:
     """S and T on obstacle corners: edges into T touch the obstacle only where T does, so the
-    ants go S → one link midpoint → T (the best route through the MAKLINK nodes)."""
+    ants go S → one link midpoint → T (the best route through the MAKLINK nodes: the midpoint
+    of the perpendicular link (6, 0)–(6, 3), or of (0, 6)–(3, 6), then along the side)."""
     env = PolygonEnv.from_spec([[[3, 3], [6, 3], [6, 6], [3, 6]]], bounds=[0, 0, 10, 10])
-    best = math.dist((3, 3), (1.5, 8)) + math.dist((1.5, 8), (6, 6))
+    best = math.dist((3, 3), (6, 1.5)) + math.dist((6, 1.5), (6, 6))
     for seed in range(5):
         result = run("aco_maklink", Problem(env, (3, 3), (6, 6)), seed=seed)
         assert result.length == pytest.approx(best, rel=1e-12)
