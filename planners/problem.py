@@ -113,13 +113,19 @@ class Problem:
     raster_resolution: float | None = None
     # Structures already derived from this problem's env (a registered map), if any.
     prepared: Prepared | None = field(default=None, compare=False, repr=False)
+    # Request-level stage: string-pull the planner's path (planners.stages); off by default.
+    refine: bool = False
 
 
 @dataclass(frozen=True)
 class Progress:
+    """One iteration's report: ``best_length`` is the shortest *final-stage* path so far (what
+    ``length`` will measure), ``best_walk_length`` the shortest raw walk so far."""
+
     iteration: int
     best_length: float | None
     elapsed_ms: float
+    best_walk_length: float | None = None
 
 
 class Budget:
@@ -158,6 +164,10 @@ class Budget:
     def cancelled(self) -> bool:
         return self._stop is not None and bool(self._stop())
 
+    def should_stop(self) -> bool:
+        """Deadline passed or cancelled (for follow-up stages such as ``refine``)."""
+        return self.timed_out() or self.cancelled()
+
     def exhausted(self, iteration: int = 0) -> Status | None:
         """``None`` while the planner may go on, else the status to stop with."""
         if self.cancelled():
@@ -173,21 +183,38 @@ class Budget:
         left = None if self.deadline is None else self.remaining_s()
         return Budget(left, stop=self._stop)
 
-    def report(self, iteration: int, best_length: float | None) -> None:
+    def report(
+        self, iteration: int, best_length: float | None, best_walk_length: float | None = None
+    ) -> None:
+        """``best_length``: final stage so far; ``best_walk_length``: raw walk (default: the
+        same, for planners without a stage after the walk)."""
         if self._progress is not None:
-            self._progress(Progress(iteration, best_length, self.elapsed_ms()))
+            walk = best_length if best_walk_length is None else best_walk_length
+            self._progress(Progress(iteration, best_length, self.elapsed_ms(), walk))
 
 
 @dataclass
 class Convergence:
     """One row per iteration (ALGORITHMS.md §0); NaN in ``iteration_best``/``mean_length``
-    means no ant arrived in that iteration (null on the wire)."""
+    means no ant arrived in that iteration (null on the wire).
+
+    ``best_length`` is the shortest **final-stage** path so far – the same quantity as the
+    result's ``length`` (after the planner's smoothing and any ``refine`` stage), so its last
+    value is ``length`` and ``best_iteration`` is defined on it. ``best_walk_length`` is the
+    shortest **raw walk** so far; ``iteration_best`` and ``mean_length`` are raw walks too.
+    A planner that fills only ``best_length`` (no stage after its walk) gets
+    ``best_walk_length`` copied from it by the runner."""
 
     best_length: np.ndarray
     iteration_best: np.ndarray
     mean_length: np.ndarray
     arrived_fraction: np.ndarray
     elapsed_ms: np.ndarray
+    best_walk_length: np.ndarray = field(default_factory=lambda: np.empty(0))
+
+    def __post_init__(self) -> None:
+        if self.best_walk_length.shape != self.best_length.shape:  # not given: all null
+            self.best_walk_length = np.full(self.best_length.shape, np.nan)
 
     @property
     def iterations(self) -> int:
@@ -208,12 +235,24 @@ class Convergence:
             self.mean_length[:n].copy(),
             self.arrived_fraction[:n].copy(),
             self.elapsed_ms[:n].copy(),
+            self.best_walk_length[:n].copy(),
         )
 
     @staticmethod
     def empty(n: int) -> Convergence:
         nan = np.full(n, np.nan)
         return Convergence(nan.copy(), nan.copy(), nan.copy(), np.zeros(n), np.zeros(n))
+
+
+@dataclass
+class Stage:
+    """One stage of a result's pipeline (``search``/``walk``/``trajectory``, ``smooth``,
+    ``refine``): its path and, once the runner has fixed the endpoints, its length and turns."""
+
+    name: str
+    path: np.ndarray
+    length: float = 0.0
+    turns: int = 0
 
 
 @dataclass
@@ -249,6 +288,9 @@ class PlanResult:
     optimal: float | None = None
     optimality_gap: float | None = None
     graph: dict[str, Any] | None = None
+    # Ordered stages, first (the planner's search/walk) to last (= ``path``); planners may
+    # fill it, the runner completes it (see ``planners.runner.settle_stages``).
+    stages: list[Stage] = field(default_factory=list)
     extras: dict[str, Any] = field(default_factory=dict)
     warnings: list[str] = field(default_factory=list)
     message: str = ""

@@ -19,8 +19,9 @@ from planners.grid import GridEnv
 from planners.mapf import runner as mapf_runner
 from planners.params import as_dict, build_params
 from planners.polygons import PolygonEnv
-from planners.problem import Budget, InvalidInput, PlanResult, Problem, Status, prepared
+from planners.problem import Budget, InvalidInput, PlanResult, Problem, Stage, Status, prepared
 from planners.registry import REGISTRY, PlannerSpec
+from planners.stages import refine_grid_path, vertex_cells
 
 DEFAULT_RASTER_CELLS = 200  # cells along the longer side when no raster resolution is given
 
@@ -260,17 +261,20 @@ def _run_local(
         if not given.path_free(path) or (env is not given and not env.path_free(path)):
             raise RuntimeError(f"planner {name!r} returned a colliding path")  # a bug, never hide
         result.path = path
-        result.length = metrics.length(path)
-        result.turns = metrics.turns(path)
         if result.raw is not None and isinstance(env, GridEnv):
-            raw = stitch(result.raw.path, problem)
-            result.raw.path, result.raw.length = raw, metrics.length(raw)
-            result.raw.turns = metrics.turns(raw)
+            result.raw.path = stitch(result.raw.path, problem)
+        if result.raw is not None:
+            result.raw.length = metrics.length(result.raw.path)
+            result.raw.turns = metrics.turns(result.raw.path)
+        settle_stages(result, spec, env, problem)
+        if problem.refine and result.status is Status.SOLVED and result.stages[-1].name != "refine":
+            refine_stage(result, env, given, budget)
+        result.length = metrics.length(result.path)
+        result.turns = metrics.turns(result.path)
     if result.convergence is not None:
-        result.iterations = result.convergence.iterations
-        result.best_iteration = result.convergence.best_iteration()
+        settle_convergence(result)
     if compare_optimal and result.length is not None:
-        any_angle = spec.any_angle or spec.kind != "grid"
+        any_angle = spec.any_angle or spec.kind != "grid" or problem.refine
         try:
             optimum = optimal_length(problem, any_angle=any_angle, budget=budget.remainder())
         except Exception as exc:  # the reference failing must not cost the good answer
@@ -281,7 +285,114 @@ def _run_local(
             result.optimality_gap = metrics.optimality_gap(result.length, optimum)
         elif not any(w.startswith("optimum not computed") for w in result.warnings):
             result.warnings.append("optimum not computed within the time limit")
+    result.warnings.extend(quality_warnings(result, spec, problem))
     return finish(result)
+
+
+def first_stage_name(spec: PlannerSpec) -> str:
+    """What a planner's own path is called: a colony's ``walk``, a reactive agent's
+    ``trajectory``, a search's ``search``."""
+    if spec.reactive:
+        return "trajectory"
+    return "walk" if spec.stochastic else "search"
+
+
+def settle_stages(
+    result: PlanResult, spec: PlannerSpec, env: GridEnv | PolygonEnv, problem: Problem
+) -> None:
+    """Complete ``result.stages`` and measure every stage on its final (stitched) path.
+
+    A planner that did not list its stages gets ``[search|walk|trajectory]`` – or, when it
+    reports a ``raw`` path, ``[walk, smooth]``. Grid stages get the exact endpoints like the
+    path; the last stage is the result's path."""
+    assert result.path is not None
+    if not result.stages:
+        if result.raw is not None:
+            result.stages = [
+                Stage(first_stage_name(spec), result.raw.path),
+                Stage("smooth", result.path),
+            ]
+        else:
+            result.stages = [Stage(first_stage_name(spec), result.path)]
+    reached = result.status is Status.SOLVED
+    for stage in result.stages[:-1]:
+        if isinstance(env, GridEnv):
+            stage.path = stitch(stage.path, problem, reached=reached)
+    result.stages[-1].path = result.path
+    for stage in result.stages:
+        stage.length = metrics.length(stage.path)
+        stage.turns = metrics.turns(stage.path)
+
+
+def refine_stage(
+    result: PlanResult, env: GridEnv | PolygonEnv, given: GridEnv | PolygonEnv, budget: Budget
+) -> None:
+    """The request-level ``refine`` stage for a planner that did not run it itself."""
+    assert result.path is not None
+    if isinstance(env, GridEnv):
+        path = refine_grid_path(env, result.path, stop=budget.should_stop)
+    else:
+        workspace = env
+
+        def visible(a: Any, b: Any) -> bool:
+            return workspace.segment_free((a[0], a[1]), (b[0], b[1]))
+
+        path = metrics.refine(result.path, visible, tol=metrics.REFINE_TOL * env.scale)
+    if not given.path_free(path) or (env is not given and not env.path_free(path)):
+        raise RuntimeError("refine returned a colliding path")  # a bug, never hide
+    result.path = path
+    if isinstance(env, GridEnv):
+        result.cells = vertex_cells(env, path)
+    result.stages.append(Stage("refine", path, metrics.length(path), metrics.turns(path)))
+
+
+def settle_convergence(result: PlanResult) -> None:
+    """``iterations``/``best_iteration`` from the history, with ``best_length`` measuring the
+    same path as ``length`` (ALGORITHMS.md §0, issue 9).
+
+    A planner that reports only one series (its walks) gets it as ``best_walk_length``; when
+    a stage after the walk then changed the path, ``best_length`` is known only for the walk
+    that became the answer: null before the iteration that found it, ``length`` from there.
+    From ``best_iteration`` on, ``best_length`` is the answer itself, measured with the exact
+    endpoints."""
+    c = result.convergence
+    assert c is not None
+    result.iterations = c.iterations
+    tracked = bool(np.isfinite(c.best_walk_length).any())
+    if not tracked:
+        c.best_walk_length[:] = c.best_length
+        if len(result.stages) > 1 and result.length is not None:
+            walk_best = c.best_iteration()
+            c.best_length[:] = np.nan
+            if walk_best is not None:
+                c.best_length[walk_best - 1 :] = result.length
+    result.best_iteration = c.best_iteration()
+    if result.best_iteration is not None and result.length is not None and result.solved:
+        c.best_length[result.best_iteration - 1 :] = result.length
+
+
+GAP_WARNING = 0.5  # compare_optimal: warn when the path is more than 50 % over the optimum
+DETOUR_WARNING = 5.0  # reactive planners: warn when the path is over 5x the straight line
+
+
+def quality_warnings(result: PlanResult, spec: PlannerSpec, problem: Problem) -> list[str]:
+    """Warnings a client must not miss: a long path reported as SOLVED (issue 9)."""
+    out: list[str] = []
+    if not result.solved or result.length is None:
+        return out
+    if result.optimality_gap is not None and result.optimality_gap > GAP_WARNING:
+        out.append(
+            f"path is {100 * result.optimality_gap:.0f} % longer than the optimum "
+            f"({result.length:.6g} m vs {result.optimal:.6g} m)"
+        )
+    if spec.reactive:
+        straight = float(np.hypot(*np.subtract(problem.goal, problem.start)))
+        if straight > 0 and result.length > DETOUR_WARNING * straight:
+            out.append(
+                f"path is {result.length / straight:.1f}x the straight-line distance "
+                f"({result.length:.6g} m vs {straight:.6g} m): the reactive planner wandered"
+            )
+    return out
 
 
 def optimal_length(
@@ -292,7 +403,7 @@ def optimal_length(
     reference = "visibility_graph" if any_angle else "astar"
     if reference not in REGISTRY:
         return None
-    result = run(reference, problem, seed=0, budget=budget)
+    result = run(reference, replace(problem, refine=False), seed=0, budget=budget)
     return result.length if result.status is Status.SOLVED else None
 
 

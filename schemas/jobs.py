@@ -19,7 +19,12 @@ class JobProgress(BaseModel):
 
     iteration: int = Field(ge=0, description="Iterations completed (1-based).")
     best_length: float | None = Field(
-        description="Length of the best path found so far (metres); null before the first."
+        description="Length of the best final-stage path so far (after smoothing/refine: the "
+        "quantity the result's length measures), metres; null before the first."
+    )
+    best_walk_length: float | None = Field(
+        default=None,
+        description="Length of the shortest raw walk (before any stage) so far, metres.",
     )
     elapsed_ms: float = Field(ge=0, description="Milliseconds since the planner started.")
 

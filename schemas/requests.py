@@ -112,6 +112,14 @@ class RequestBase(RequestModel):
         le=1e6,
         description="Cell size (m) when a polygon map meets a grid planner.",
     )
+    refine: bool = Field(
+        default=False,
+        strict=True,
+        description="Add the refine stage: string-pull the planner's path onto obstacle corners "
+        "(never longer, same line of sight). Off by default so each planner's own result shows; "
+        "astar + refine is a fast near-any-angle planner. compare_optimal then compares with "
+        "the any-angle optimum.",
+    )
     include_field: bool = Field(
         default=False,
         strict=True,

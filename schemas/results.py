@@ -19,13 +19,30 @@ class RawPathModel(BaseModel):
     turns: int
 
 
+class StageModel(BaseModel):
+    """One stage of the result: what the path measured after it."""
+
+    name: str = Field(
+        description="search | walk | trajectory (the planner's own path), smooth (its "
+        "secondary optimisation), refine (string pulling, request-level)."
+    )
+    length: float = Field(description="Path length after this stage, metres.")
+    turns: int = Field(description="Heading changes after this stage.")
+
+
 class ConvergenceModel(BaseModel):
     """One row per iteration, as columns; null where no ant arrived in that iteration."""
 
     iteration: list[int]
-    best_length: list[float | None]
-    iteration_best: list[float | None]
-    mean_length: list[float | None]
+    best_length: list[float | None] = Field(
+        description="Best FINAL-stage length so far (what `length` measures; its last value is "
+        "`length`, `best_iteration` is defined on it)."
+    )
+    best_walk_length: list[float | None] = Field(
+        description="Shortest raw walk so far (before smoothing/refine)."
+    )
+    iteration_best: list[float | None] = Field(description="This iteration's shortest raw walk.")
+    mean_length: list[float | None] = Field(description="Mean raw walk of the arriving ants.")
     arrived_fraction: list[float | None]
     elapsed_ms: list[float | None]
 
@@ -50,9 +67,14 @@ class PlanResultModel(BaseModel):
     turns: int | None = Field(default=None, description="Heading changes along the path.")
     cells: list[tuple[int, int]] | None = Field(default=None, description="Grid cells [row, col].")
     raw: RawPathModel | None = None
+    stages: list[StageModel] = Field(
+        default_factory=list,
+        description="Ordered stages, the planner's own path first; the last is `path`.",
+    )
     convergence: ConvergenceModel | None = None
     best_iteration: int | None = Field(
-        default=None, description="1-based first iteration at the best."
+        default=None,
+        description="1-based first iteration whose best final-stage length equals `length`.",
     )
     iterations: int | None = None
     expanded: int | None = Field(default=None, description="Nodes expanded (searches).")

@@ -33,7 +33,13 @@ if TYPE_CHECKING:
 # extras keys holding a whole-map field (fuzzy planners); returned only with include_field.
 FIELD_EXTRAS = ("field", "environment_matrix", "potential_field")
 
-CONVERGENCE_COLUMNS = ("best_length", "iteration_best", "mean_length", "arrived_fraction")
+CONVERGENCE_COLUMNS = (
+    "best_length",
+    "best_walk_length",
+    "iteration_best",
+    "mean_length",
+    "arrived_fraction",
+)
 
 
 def limit_exceeded(field: str, detail: str) -> ProblemError:
@@ -167,6 +173,7 @@ def to_problem(request: RequestBase, *, max_grid_cells: int | None = None) -> Pr
         robot_radius=request.robot_radius,
         motion=Motion(request.connectivity, request.allow_corner_cutting),
         raster_resolution=request.raster_resolution,
+        refine=request.refine,
     )
 
 
@@ -287,6 +294,10 @@ def result_to_wire(result: PlanResult, *, include_field: bool = False) -> dict[s
         "turns": jsonable(result.turns),
         "cells": None if result.cells is None else jsonable(np.asarray(result.cells)),
         "raw": raw,
+        "stages": [
+            {"name": s.name, "length": jsonable(s.length), "turns": int(s.turns)}
+            for s in result.stages
+        ],
         "convergence": convergence,
         "best_iteration": jsonable(result.best_iteration),
         "iterations": jsonable(result.iterations),

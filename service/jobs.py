@@ -438,6 +438,7 @@ class JobManager:
         live.record.progress = {
             "iteration": progress.iteration,
             "best_length": _finite(progress.best_length),
+            "best_walk_length": _finite(progress.best_walk_length),
             "elapsed_ms": progress.elapsed_ms,
         }
         event = JobEvent("progress", progress=live.record.progress)

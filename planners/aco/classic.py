@@ -17,8 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planners.aco.core import ColonyRules, run_colony
-from planners.aco.lattice import ELITE, grid_result, lattice, trivial_result
+from planners.aco.core import DEPOSITS, ColonyRules, Learning, run_colony
+from planners.aco.lattice import Lattice, finisher, grid_result, lattice, trivial_result
 from planners.params import param
 from planners.problem import Budget, PlanResult, Problem
 
@@ -47,9 +47,9 @@ class AcoParams:
         1.0, doc="Initial pheromone per cell, τ(0) = C of seed 002.", gt=0.0, le=1e6
     )
     pheromone: str = param(
-        "cell",
-        doc="Where pheromone lives: 'cell' (seed 002: τ of grid (i, j)) or 'edge' (per "
-        "directed move).",
+        "edge",
+        doc="Where pheromone lives: 'cell' (seed 002: τ of grid (i, j); the paper option) or "
+        "'edge' (per directed move; our default: per-cell τ carries no direction).",
         choices=("cell", "edge"),
     )
     smooth: bool = param(
@@ -57,6 +57,50 @@ class AcoParams:
         doc="Apply line-of-sight secondary optimisation to the best "
         "path (off: the raw grid path is returned).",
     )
+    heuristic: str = param(
+        "detour",
+        doc="η of a move: 'goal_distance' η_j = 1/max(d(j, goal), r/2) (seed 002, repaired; "
+        "nearly uniform far from the goal) or 'detour' η_ij = exp(−(c_ij + h_j − h_i)/r), h "
+        "the octile (4-connected: Manhattan) distance to the goal (our extension, scale-free).",
+        choices=("detour", "goal_distance"),
+    )
+    deposit: str = param(
+        "mmas",
+        doc="Who deposits (our extension; 'paper' = seed 002: every arriving ant deposits "
+        "Q/L_k): 'iteration_best', 'best_so_far' or 'mmas' (MAX-MIN: iteration-best, every "
+        "5th iteration the best-so-far walk, τ within [tau_ratio·τ_max, τ_max], τ_max = "
+        "Q/(evaporation·L_best)).",
+        choices=DEPOSITS,
+    )
+    tau_ratio: float = param(
+        0.01, doc="τ_min / τ_max of the MAX-MIN bounds (deposit 'mmas').", gt=0.0, le=1.0
+    )
+    restart_after: int = param(
+        25,
+        doc="Reset the pheromone after this many iterations without a shorter walk (our "
+        "extension; 0 = never, as in seed 002).",
+        ge=0,
+        le=10000,
+    )
+    dead_end: str = param(
+        "backtrack",
+        doc="An ant with no allowed neighbour: 'discard' it for the iteration (seed 002 does "
+        "not say; the paper option) or 'backtrack' (step back, the dead end stays tabu).",
+        choices=("backtrack", "discard"),
+    )
+
+
+def detour_heuristic(lat: Lattice, beta: float) -> np.ndarray:
+    """``(n, K)`` ``exp(−β·(c_ij + h_j − h_i)/r)``, h the octile (4-connected: Manhattan)
+    distance to the goal: 1 on every move of a shortest path in open space, ``e^{−β}`` for a
+    step sideways; 0 where there is no move."""
+    d = np.abs(lat.cells - lat.cells[lat.graph.goal]).astype(float)
+    lo, hi = d.min(axis=1), d.max(axis=1)
+    diagonal = bool((lat.offsets != 0).all(axis=1).any())
+    h = (hi + (np.sqrt(2) - 1) * lo) if diagonal else (hi + lo)
+    step = lat.graph.edge_length / lat.env.resolution
+    detour = step + h[lat.targets()] - h[:, None]
+    return np.where(lat.graph.neighbours >= 0, np.exp(-beta * np.maximum(detour, 0.0)), 0.0)
 
 
 def classic_rules(
@@ -65,10 +109,13 @@ def classic_rules(
     valid: np.ndarray,
     resolution: float,
     params: AcoParams,
+    heuristic: np.ndarray | None = None,
 ) -> ColonyRules:
-    """Hooks of the classic colony: η_j^β of the target cell, no turn or field factor."""
-    eta = 1.0 / np.maximum(lat_goal_distance, resolution / 2.0)
-    heuristic = np.where(valid, eta[targets] ** params.beta, 0.0)
+    """Hooks of the classic colony: η^β of the move (default: seed 002's η_j^β of the target
+    cell), no turn or field factor."""
+    if heuristic is None:
+        eta = 1.0 / np.maximum(lat_goal_distance, resolution / 2.0)
+        heuristic = np.where(valid, eta[targets] ** params.beta, 0.0)
     slots = targets.shape[1]
     q = params.Q
 
@@ -89,15 +136,32 @@ def classic_rules(
     )
 
 
+def learning(params: AcoParams) -> Learning:
+    return Learning(
+        deposit=params.deposit,
+        adaptive_bounds=params.deposit == "mmas",
+        tau_ratio=params.tau_ratio,
+        restart_after=params.restart_after,
+        backtrack=params.dead_end == "backtrack",
+    )
+
+
 def plan(
     problem: Problem, params: AcoParams, *, rng: np.random.Generator, budget: Budget
 ) -> PlanResult:
     lat = lattice(problem)
     if lat.graph.start == lat.graph.goal:
         return trivial_result(lat)
+    detour = detour_heuristic(lat, params.beta) if params.heuristic == "detour" else None
     rules = classic_rules(
-        lat.goal_distance(), lat.targets(), lat.graph.neighbours >= 0, lat.env.resolution, params
+        lat.goal_distance(),
+        lat.targets(),
+        lat.graph.neighbours >= 0,
+        lat.env.resolution,
+        params,
+        detour,
     )
+    stop = budget.should_stop
     run = run_colony(
         lat.graph,
         rules,
@@ -107,6 +171,7 @@ def plan(
         evaporation=params.evaporation,
         rng=rng,
         budget=budget,
-        elite_size=ELITE if params.smooth else 1,
+        learning=learning(params),
+        finish=finisher(lat, smooth=params.smooth, refine=problem.refine, stop=stop),
     )
-    return grid_result(lat, run, smooth=params.smooth, iterations=params.iterations)
+    return grid_result(lat, run, iterations=params.iterations)

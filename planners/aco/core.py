@@ -32,7 +32,8 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numba import njit
@@ -69,17 +70,58 @@ class ColonyRules:
     tau_bounds: tuple[float, float] = (0.0, np.inf)
 
 
+DEPOSITS = ("paper", "iteration_best", "best_so_far", "mmas")
+
+
+@dataclass(frozen=True)
+class Learning:
+    """How the colony learns: who deposits, pheromone bounds, restarts, dead ends.
+
+    - ``deposit``: ``paper`` – every arriving ant deposits its ``Δτ`` (seeds 002/004 as
+      printed); ``iteration_best`` – only the iteration's shortest walk; ``best_so_far`` – only
+      the shortest walk found so far; ``mmas`` – MAX–MIN ant system (Stützle & Hoos 2000): the
+      iteration-best walk, and every ``best_every``-th iteration the best-so-far walk.
+    - ``adaptive_bounds`` (MAX–MIN): ``τ_max = Δτ_best / evaporation`` (the steady state of a
+      walk that deposits every iteration), ``τ_min = tau_ratio · τ_max``; ``τ`` starts at (and
+      restarts to) the initial pheromone rescaled so its largest value is ``τ_max``, once the
+      first ant has arrived. Otherwise ``rules.tau_bounds`` is used as given.
+    - ``restart_after``: iterations without a shorter walk before ``τ`` is reset (0: never).
+    - ``backtrack``: an ant at a dead end steps back instead of being discarded.
+    """
+
+    deposit: str = "paper"
+    adaptive_bounds: bool = False
+    tau_ratio: float = 0.01
+    best_every: int = 5
+    restart_after: int = 0
+    backtrack: bool = False
+
+
+PAPER = Learning()
+
+# finish(walk nodes) -> (final-stage length, payload): the planner's post-processing of a walk
+# (e.g. smoothing); the run keeps the payload of the shortest final stage.
+FinishRule = Callable[[np.ndarray], tuple[float, Any]]
+
+
 @dataclass
 class ColonyRun:
-    """Outcome of ``run_colony``: the best walk (node ids) and the history."""
+    """Outcome of ``run_colony``: the answer's walk (node ids), its final stage and the history.
+
+    ``best_nodes`` is the walk whose final stage is the shortest seen (``best_length``, with
+    ``finish``'s ``payload``); ``best_walk_length`` the shortest walk seen (which may be
+    another walk when a longer one smooths shorter)."""
 
     best_nodes: np.ndarray | None
     best_length: float
     best_turns: int
     convergence: Convergence
     stopped: Status | None  # budget status that ended the run early, if any
-    elite: list[np.ndarray] = field(default_factory=list)  # shortest distinct walks, best first
     pheromone: np.ndarray | None = None  # τ after the last update
+    best_walk_length: float = np.inf
+    payload: Any = None
+    restarts: int = 0
+    finished: int = 0  # walks passed through ``finish``
 
 
 def run_colony(
@@ -92,16 +134,21 @@ def run_colony(
     evaporation: float,
     rng: np.random.Generator,
     budget: Budget,
-    elite_size: int = 1,
+    learning: Learning = PAPER,
+    finish: FinishRule | None = None,
 ) -> ColonyRun:
     """Run ``iterations`` colony iterations of ``ants`` ants (fewer if the budget runs out).
 
     Iteration numbers ``k`` passed to the hooks are 1-based (``k = iterations`` is the last).
-    The budget is checked before and reported after every iteration.
+    The budget is checked before and reported after every iteration. Each iteration's shortest
+    walk, when it was not seen before, goes through ``finish`` (default: the walk's own
+    length); ``convergence.best_length`` is the shortest final stage so far,
+    ``best_walk_length`` the shortest walk so far.
     """
     t0 = time.perf_counter()
     n = graph.size
-    tau = np.array(rules.initial_pheromone, dtype=np.float64, copy=True)
+    pattern = np.array(rules.initial_pheromone, dtype=np.float64, copy=True)
+    tau = pattern.copy()
     lo, hi = rules.tau_bounds
     on_edges = tau.ndim == 2
     targets = np.maximum(graph.neighbours, 0)
@@ -113,13 +160,19 @@ def run_colony(
     offset = np.zeros(ants + 1, dtype=np.int64)
     lengths = np.empty(ants)
     turns = np.zeros(ants, dtype=np.int64)
-    visited = np.zeros(n, dtype=np.bool_)
+    visited = np.zeros(n + 1, dtype=np.int64)  # tabu stamps, see walk_colony
     block = ants * min(n, 32 + 4 * int(np.sqrt(n)))
     history = Convergence.empty(iterations)
     best_nodes: np.ndarray | None = None
-    best_length, best_turns = np.inf, 0
+    best_length, best_turns, best_walk = np.inf, 0, np.inf
+    best_payload: Any = None
+    best_walk_nodes: np.ndarray | None = None
+    best_walk_slots: np.ndarray | None = None
+    best_walk_amount = 0.0
+    seen: set[bytes] = set()
     stopped: Status | None = None
-    elite: list[tuple[float, np.ndarray]] = []
+    top_amount = 0.0  # largest single deposit so far (adaptive bounds)
+    since_better, restarts = 0, 0
     done = 0
     for it in range(iterations):
         stopped = budget.exhausted(it)
@@ -149,6 +202,7 @@ def run_colony(
                 offset,
                 lengths,
                 turns,
+                learning.backtrack,
             )
             if first < 0:  # out of room: grow the buffer, walk that ant again
                 first = -first - 1
@@ -157,58 +211,104 @@ def run_colony(
         path_len = np.diff(offset)
         arrived = path_len > 0
         amounts = np.zeros(ants)
+        winner = -1
+        improved = False
         if arrived.any():
             amounts[arrived] = rules.deposit(lengths[arrived], turns[arrived], k, rng)
+            # The shortest walk; among equally long ones (8-connected grids have many) the one
+            # with the fewest turns, which smooths best.
+            ids = np.flatnonzero(arrived)
+            winner = int(ids[np.lexsort((turns[ids], np.round(lengths[ids], 9)))[0]])
+            walk = nodes[offset[winner] : offset[winner + 1]]
+            if lengths[winner] < best_walk - 1e-12:
+                best_walk = float(lengths[winner])
+                best_walk_nodes = walk.copy()
+                best_walk_slots = slots[offset[winner] : offset[winner + 1] - 1].copy()
+                best_walk_amount = float(amounts[winner])
+                improved = True
+            key = walk.tobytes()
+            if key not in seen:
+                seen.add(key)
+                final, payload = (
+                    (float(lengths[winner]), None)
+                    if finish is None
+                    else finish(walk.astype(np.int64))
+                )
+                if final < best_length - 1e-12:
+                    best_length, best_payload = final, payload
+                    best_turns = int(turns[winner])
+                    best_nodes = walk.astype(np.int64)
+                    improved = True
+            history.iteration_best[it] = lengths[winner]
+            history.mean_length[it] = lengths[arrived].mean()
+        amounts = _who_deposits(learning, amounts, arrived, winner, k)
         tau *= 1.0 - evaporation
         if on_edges:
             deposit_edges(tau, nodes, slots, offset, amounts)
         else:
             deposit_nodes(tau, nodes, offset, amounts)
+        if learning.deposit in ("best_so_far", "mmas") and best_walk_nodes is not None:
+            if learning.deposit == "best_so_far" or k % learning.best_every == 0:
+                _deposit_walk(tau, best_walk_nodes, best_walk_slots, best_walk_amount, on_edges)
+        if learning.adaptive_bounds and winner >= 0:
+            fresh = top_amount == 0.0
+            top_amount = max(top_amount, float(amounts.max()), best_walk_amount)
+            hi = top_amount / evaporation
+            lo = learning.tau_ratio * hi
+            if fresh:  # MAX–MIN start: every move at τ_max (in the initial pattern's shape)
+                tau[...] = pattern * (hi / pattern.max())
+        since_better = 0 if improved else since_better + 1
+        stale = learning.restart_after and since_better >= learning.restart_after
+        if stale and best_nodes is not None:
+            tau[...] = pattern * (hi / pattern.max()) if learning.adaptive_bounds else pattern
+            since_better, restarts = 0, restarts + 1
         np.clip(tau, lo, hi, out=tau)
-        if arrived.any():
-            winner = int(np.flatnonzero(arrived)[np.argmin(lengths[arrived])])
-            if lengths[winner] < best_length:
-                best_length = float(lengths[winner])
-                best_turns = int(turns[winner])
-                best_nodes = nodes[offset[winner] : offset[winner + 1]].astype(np.int64)
-            _update_elite(elite, nodes, offset, lengths, arrived, elite_size)
-            history.iteration_best[it] = lengths[winner]
-            history.mean_length[it] = lengths[arrived].mean()
-        history.best_length[it] = best_length if best_nodes is not None else np.nan
+        if best_nodes is not None:
+            history.best_length[it] = best_length
+            history.best_walk_length[it] = best_walk
         history.arrived_fraction[it] = arrived.mean()
         history.elapsed_ms[it] = (time.perf_counter() - t0) * 1000.0
         done = k
-        budget.report(k, best_length if best_nodes is not None else None)
+        budget.report(
+            k,
+            best_length if best_nodes is not None else None,
+            best_walk if best_nodes is not None else None,
+        )
     return ColonyRun(
         best_nodes,
         best_length,
         best_turns,
         history.truncated(done),
         stopped,
-        [walk for _, walk in elite],
         tau,
+        best_walk,
+        best_payload,
+        restarts,
+        len(seen),
     )
 
 
-def _update_elite(
-    elite: list[tuple[float, np.ndarray]],
-    nodes: np.ndarray,
-    offset: np.ndarray,
-    lengths: np.ndarray,
-    arrived: np.ndarray,
-    size: int,
+def _who_deposits(
+    learning: Learning, amounts: np.ndarray, arrived: np.ndarray, winner: int, k: int
+) -> np.ndarray:
+    """The ants' deposits under ``learning.deposit`` (the best-so-far walk is separate)."""
+    if learning.deposit == "paper":
+        return amounts
+    out = np.zeros_like(amounts)
+    if winner >= 0 and learning.deposit in ("iteration_best", "mmas"):
+        if learning.deposit == "iteration_best" or k % learning.best_every != 0:
+            out[winner] = amounts[winner]
+    return out
+
+
+def _deposit_walk(
+    tau: np.ndarray, walk: np.ndarray, slots: np.ndarray | None, amount: float, on_edges: bool
 ) -> None:
-    """Keep the ``size`` shortest distinct walks seen so far (ties: first seen first)."""
-    for a in np.flatnonzero(arrived)[np.argsort(lengths[arrived], kind="stable")]:
-        length = float(lengths[a])
-        if len(elite) >= size and length >= elite[-1][0]:
-            return
-        walk = nodes[offset[a] : offset[a + 1]]
-        if any(abs(length - seen) < 1e-9 and np.array_equal(walk, w) for seen, w in elite):
-            continue
-        elite.append((length, walk.astype(np.int64)))
-        elite.sort(key=lambda item: item[0])
-        del elite[size:]
+    if on_edges:
+        assert slots is not None
+        np.add.at(tau, (walk[:-1], slots), amount)
+    else:
+        np.add.at(tau, walk, amount)
 
 
 @njit(cache=True)
@@ -230,6 +330,7 @@ def walk_colony(
     offset: np.ndarray,
     lengths: np.ndarray,
     turns: np.ndarray,
+    backtrack: bool = False,
 ) -> int:
     """Walk ants ``first_ant..`` of one iteration (``tau_alpha`` is ``τ^α`` per move, ``(n, K)``).
 
@@ -237,10 +338,16 @@ def walk_colony(
     (draw more and resume there); ``-(a + 1)`` when ``nodes`` is full at ant ``a`` (grow it and
     resume there). Writes ant a's walk to ``nodes[offset[a]:offset[a + 1]]`` (start to goal;
     empty when it hit a dead end), the move slots to ``slots``, ``lengths[a]`` (metres, NaN
-    unless it arrived) and ``turns[a]`` (slot changes). ``visited`` is all False on return.
+    unless it arrived) and ``turns[a]`` (slot changes). ``visited`` is an int64 stamp per node
+    with the last stamp used in ``visited[n]`` (one past the nodes): node j is on the current
+    ant's tabu list when ``visited[j]`` equals the ant's stamp, so nothing is reset per ant.
+    With ``backtrack`` an ant at a dead end steps back along its walk (the dead-end cell stays
+    tabu) instead of being discarded; it is discarded only when it is back at the start with
+    no move left.
     """
     n_ants = offset.shape[0] - 1
     n_slots = neighbours.shape[1]
+    n_nodes = neighbours.shape[0]
     capacity = nodes.shape[0]
     weights = np.empty(n_slots)
     pos = 0
@@ -248,13 +355,13 @@ def walk_colony(
         base = offset[ant]
         if base >= capacity:
             return -(ant + 1)
+        visited[n_nodes] += 1
+        stamp = visited[n_nodes]
         cur = start
         prev = -1
         nodes[base] = start
-        visited[start] = True
+        visited[start] = stamp
         m = 1
-        length = 0.0
-        n_turns = 0
         arrived = cur == goal
         status = 0  # 0 walking, 1 out of random numbers, 2 out of room
         while not arrived:
@@ -262,13 +369,18 @@ def walk_colony(
             for k in range(n_slots):
                 j = neighbours[cur, k]
                 w = 0.0
-                if j >= 0 and not visited[j]:
+                if j >= 0 and visited[j] != stamp:
                     w = tau_alpha[cur, k] * heuristic[cur, k] * turn_weight[prev + 1, k]
                     if field_gain != 0.0:
                         w *= np.exp(field_gain * field[cur, k])
                 weights[k] = w
                 total += w
             if not total > 0.0:
+                if backtrack and m > 1:  # step back; cur stays tabu, so it is never re-entered
+                    m -= 1
+                    cur = nodes[base + m - 1]
+                    prev = slots[base + m - 2] if m > 1 else -1
+                    continue
                 break  # dead end: the ant is discarded
             if pos >= uniforms.shape[0]:
                 status = 1
@@ -286,23 +398,24 @@ def walk_colony(
                     acc += weights[k]
                     if acc > target:
                         break
-            if prev >= 0 and chosen != prev:
-                n_turns += 1
-            length += edge_length[cur, chosen]
             slots[base + m - 1] = chosen
             cur = neighbours[cur, chosen]
             prev = chosen
-            visited[cur] = True
+            visited[cur] = stamp
             nodes[base + m] = cur
             m += 1
             arrived = cur == goal
-        for i in range(m):
-            visited[nodes[base + i]] = False
         if status == 1:
             return ant
         if status == 2:
             return -(ant + 1)
         if arrived:
+            length = 0.0
+            n_turns = 0
+            for i in range(m - 1):
+                length += edge_length[nodes[base + i], slots[base + i]]
+                if i > 0 and slots[base + i] != slots[base + i - 1]:
+                    n_turns += 1
             offset[ant + 1] = base + m
             lengths[ant] = length
             turns[ant] = n_turns

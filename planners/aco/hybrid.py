@@ -26,29 +26,18 @@ lengths in the heuristic and the update are in metres.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from scipy import ndimage
 
-from planners import metrics
-from planners.aco.core import ColonyRules, run_colony
-from planners.aco.lattice import (
-    ELITE,
-    Lattice,
-    grid_result,
-    lattice,
-    line_of_sight,
-    trivial_result,
-)
-from planners.grid import GridEnv
+from planners.aco.classic import detour_heuristic
+from planners.aco.core import DEPOSITS, ColonyRules, Learning, run_colony
+from planners.aco.lattice import Lattice, finisher, grid_result, lattice, trivial_result
 from planners.params import param
 from planners.problem import Budget, InvalidInput, PlanResult, Problem
 
 PHEROMONE_SHAPES = ("seed", "corridor", "uniform")
-NUDGE = 1e-6  # cells: how far a vertex on a cell boundary is pushed to find its free cell
-SNAP = 1e-4  # cells: a refined coordinate this close to a grid line is offered the line
 
 
 @dataclass(frozen=True)
@@ -56,7 +45,13 @@ class AcoHybridParams:
     ants: int = param(50, doc="Ants per iteration (seed 004: M).", ge=1, le=1000)
     iterations: int = param(100, doc="Colony iterations (seed 004: k_max).", ge=1, le=10000)
     alpha: float = param(1.0, doc="Pheromone exponent α.", ge=0.0, le=20.0)
-    beta: float = param(6.0, doc="Heuristic exponent β on η_ij.", ge=0.0, le=20.0)
+    beta: float = param(
+        3.0,
+        doc="Heuristic exponent β on η_ij (seed 004: 6, with its printed distance part; 3 "
+        "with the scale-free 'detour' default, measured in docs/algorithms.md).",
+        ge=0.0,
+        le=20.0,
+    )
     evaporation: float = param(
         0.3, doc="Evaporation rate ρ per iteration: τ ← (1 − ρ)·τ + Δτ.", gt=0.0, le=1.0
     )
@@ -117,8 +112,9 @@ class AcoHybridParams:
         choices=PHEROMONE_SHAPES,
     )
     pheromone: str = param(
-        "cell",
-        doc="Where pheromone is stored: 'cell' (seed 004's grid τ) or 'edge' (per directed move).",
+        "edge",
+        doc="Where pheromone is stored: 'cell' (seed 004's grid τ; the paper option) or 'edge' "
+        "(per directed move; our default).",
         choices=("cell", "edge"),
     )
     smooth: bool = param(
@@ -127,9 +123,41 @@ class AcoHybridParams:
         "of every triplet whose ends see each other, until nothing changes.",
     )
     refine: bool = param(
-        True,
+        False,
         doc="Our extension beyond seed 004's printed optimisation: string-pull the smoothed "
-        "path onto the obstacle corners (metrics.refine); needs smooth.",
+        "path onto the obstacle corners (metrics.refine); the same as the request-level "
+        "'refine' stage. Off by default so the paper's own result shows.",
+    )
+    heuristic: str = param(
+        "detour",
+        doc="Distance part of η_ij: 'paper' a/(d_ij + d_jN) as printed (nearly uniform far "
+        "from the goal on large maps) or 'detour' exp(−(d_ij + h_j − h_i)/r), h the octile "
+        "distance to the goal (our extension, scale-free); both times A(θ1), raised to β.",
+        choices=("detour", "paper"),
+    )
+    deposit: str = param(
+        "mmas",
+        doc="Who deposits Δτ (our extension; 'paper' = seed 004: every arriving ant): "
+        "'iteration_best', 'best_so_far' or 'mmas' (MAX-MIN: iteration-best, every 5th "
+        "iteration the best-so-far walk, τ within [tau_ratio·τ_max, τ_max] with τ_max = "
+        "Δτ_best/evaporation; tau_min/tau_max then do not apply).",
+        choices=DEPOSITS,
+    )
+    tau_ratio: float = param(
+        0.01, doc="τ_min / τ_max of the MAX-MIN bounds (deposit 'mmas').", gt=0.0, le=1.0
+    )
+    restart_after: int = param(
+        25,
+        doc="Reset the pheromone after this many iterations without a shorter walk (our "
+        "extension; 0 = never, as in seed 004).",
+        ge=0,
+        le=10000,
+    )
+    dead_end: str = param(
+        "backtrack",
+        doc="An ant with no allowed neighbour: 'discard' it (the paper option) or "
+        "'backtrack' (step back, the dead end stays tabu).",
+        choices=("backtrack", "discard"),
     )
 
 
@@ -250,7 +278,12 @@ def hybrid_rules(lat: Lattice, params: AcoHybridParams) -> ColonyRules:
     cell_tau = tau0[lat.cells[:, 0], lat.cells[:, 1]]
     valid = graph.neighbours >= 0
     d_goal = lat.goal_distance()
-    eta = params.a / (graph.edge_length + d_goal[lat.targets()])
+    if params.heuristic == "paper":
+        heuristic = np.where(
+            valid, (params.a / (graph.edge_length + d_goal[lat.targets()])) ** params.beta, 0.0
+        )
+    else:
+        heuristic = detour_heuristic(lat, params.beta)
     force = potential_field(env.blocked, goal, k_a=params.k_a, k_r=params.k_r, D0=params.D0)
 
     def deposit(
@@ -260,12 +293,22 @@ def hybrid_rules(lat: Lattice, params: AcoHybridParams) -> ColonyRules:
 
     return ColonyRules(
         initial_pheromone=cell_tau if params.pheromone == "cell" else cell_tau[lat.targets()],
-        heuristic=np.where(valid, eta**params.beta, 0.0),
+        heuristic=heuristic,
         turn_weight=angle_factor(lat.offsets, params.eps_turn) ** params.angle_power,
         field=field_cosines(lat, force),
         field_gain=lambda k: params.b * (1.0 - k / params.iterations),
         deposit=deposit,
         tau_bounds=(params.tau_min, params.tau_max),
+    )
+
+
+def learning(params: AcoHybridParams) -> Learning:
+    return Learning(
+        deposit=params.deposit,
+        adaptive_bounds=params.deposit == "mmas",
+        tau_ratio=params.tau_ratio,
+        restart_after=params.restart_after,
+        backtrack=params.dead_end == "backtrack",
     )
 
 
@@ -281,6 +324,7 @@ def plan(
     lat = lattice(problem)
     if lat.graph.start == lat.graph.goal:
         return trivial_result(lat)
+    refine = params.refine or problem.refine
     run = run_colony(
         lat.graph,
         hybrid_rules(lat, params),
@@ -290,60 +334,7 @@ def plan(
         evaporation=params.evaporation,
         rng=rng,
         budget=budget,
-        elite_size=ELITE if params.smooth else 1,
+        learning=learning(params),
+        finish=finisher(lat, smooth=params.smooth, refine=refine, stop=budget.should_stop),
     )
-    result = grid_result(lat, run, smooth=params.smooth, iterations=params.iterations)
-    if params.smooth and params.refine and result.path is not None:
-        result = refined(lat.env, result, stop=lambda: budget.timed_out() or budget.cancelled())
-    return result
-
-
-def refined(
-    env: GridEnv, result: PlanResult, *, stop: Callable[[], bool] | None = None
-) -> PlanResult:
-    """``result`` with its smoothed path string-pulled by ``metrics.refine`` under the grid's
-    line of sight, bends snapped to lattice points; ``raw`` stays the colony's walk. ``stop``
-    (the budget's deadline) ends the sweeps early, with a path that is still never longer."""
-    assert result.path is not None
-    tol = metrics.REFINE_TOL * env.resolution  # in cells, like the line of sight's rounding
-    path = metrics.refine(
-        result.path, line_of_sight(env), snap=lattice_snap(env), tol=tol, stop=stop
-    )
-    return replace(result, path=path, cells=vertex_cells(env, path))
-
-
-def lattice_snap(
-    env: GridEnv, within: float = SNAP
-) -> Callable[[tuple[float, float]], tuple[float, float]]:
-    """Round each coordinate of a world point lying ``within`` cells of a grid line onto it
-    (shortest grid paths bend at cell corners; the exact corner keeps the length exact)."""
-    ox, oy = env.origin
-    res = env.resolution
-
-    def onto_line(value: float, origin: float) -> float:
-        cells = (value - origin) / res
-        line = round(cells)
-        return origin + line * res if abs(cells - line) < within else value
-
-    def snap(point: tuple[float, float]) -> tuple[float, float]:
-        return onto_line(point[0], ox), onto_line(point[1], oy)
-
-    return snap
-
-
-def vertex_cells(env: GridEnv, path: np.ndarray) -> np.ndarray:
-    """``(N, 2)`` row, col of a free cell whose closure holds each vertex (a bend on a corner
-    touches blocked cells too).
-
-    Strategy: try the containing cell of the vertex nudged by ``±NUDGE`` cells along each axis,
-    all vertices at once, and keep the first nudge that lands in a free cell."""
-    h, w = env.shape
-    uv = env.to_grid_coords(path)
-    cells = np.full((len(uv), 2), -1, dtype=np.int64)
-    for du, dv in ((0.0, 0.0), (-1, -1), (1, -1), (-1, 1), (1, 1)):
-        guess = uv + NUDGE * np.array([du, dv])
-        row = np.clip(np.floor(guess[:, 1]), 0, h - 1).astype(np.int64)
-        col = np.clip(np.floor(guess[:, 0]), 0, w - 1).astype(np.int64)
-        take = (cells[:, 0] < 0) & ~env.blocked[row, col]
-        cells[take] = np.column_stack([row, col])[take]
-    return cells
+    return grid_result(lat, run, iterations=params.iterations)

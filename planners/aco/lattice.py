@@ -3,7 +3,8 @@
 Nodes are the free cells in row-major order; neighbour slots follow ``motion_offsets``
 (orthogonal first, then diagonal) and honour the motion model of ALGORITHMS.md §0 (no corner
 cutting unless allowed, and never a squeeze between two blocked cells). Post-processing
-(secondary optimisation) is ``metrics.smooth`` with the grid's own line of sight.
+(``finisher``: secondary optimisation ``metrics.smooth``, optional ``refine``) uses the grid's
+own line of sight; the colony loop runs it on each iteration's shortest new walk.
 """
 
 from __future__ import annotations
@@ -14,11 +15,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from planners import metrics
-from planners.aco.core import ColonyGraph, ColonyRun
-from planners.grid import GridEnv, motion_offsets, segment_free_uv
-from planners.problem import Convergence, Motion, PlanResult, Problem, RawPath, Status
-
-ELITE = 8  # distinct shortest walks smoothed when secondary optimisation is on
+from planners.aco.core import ColonyGraph, ColonyRun, FinishRule
+from planners.grid import GridEnv, motion_offsets
+from planners.problem import Convergence, Motion, PlanResult, Problem, RawPath, Stage, Status
+from planners.stages import line_of_sight, refine_grid_path, vertex_cells
 
 
 @dataclass(frozen=True)
@@ -84,10 +84,31 @@ def _cell(env: GridEnv, point: tuple[float, float]) -> tuple[int, int]:
     return cell
 
 
-def grid_result(lat: Lattice, run: ColonyRun, *, smooth: bool, iterations: int) -> PlanResult:
-    """The ``PlanResult`` of a colony run: ``raw`` is the colony's best walk (its length is the
-    final best-so-far); with ``smooth`` the path is the shortest secondary optimisation of the
-    run's elite walks (the best walk first, so never longer than ``raw``)."""
+def finisher(
+    lat: Lattice, *, smooth: bool, refine: bool, stop: Callable[[], bool] | None = None
+) -> FinishRule:
+    """The colony's post-processing of a walk: its cell centres (stage ``walk``), with
+    ``smooth`` the printed secondary optimisation (``smooth``), with ``refine`` string pulling
+    (``refine``). Returns the last stage's length and the stages."""
+    visible = line_of_sight(lat.env)
+
+    def finish(walk: np.ndarray) -> tuple[float, list[Stage]]:
+        path = lat.env.cell_centers(lat.cells[walk])
+        stages = [Stage("walk", path)]
+        if smooth:
+            path = metrics.smooth(path, visible)
+            stages.append(Stage("smooth", path))
+        if refine:
+            path = refine_grid_path(lat.env, path, stop=stop)
+            stages.append(Stage("refine", path))
+        return metrics.length(path), stages
+
+    return finish
+
+
+def grid_result(lat: Lattice, run: ColonyRun, *, iterations: int) -> PlanResult:
+    """The ``PlanResult`` of a colony run whose walks went through ``finisher``: the stages of
+    the walk with the shortest final stage; ``raw`` is that walk, ``path`` its last stage."""
     warnings: list[str] = []
     if run.best_nodes is None:
         status = run.stopped or Status.TIMEOUT
@@ -99,48 +120,22 @@ def grid_result(lat: Lattice, run: ColonyRun, *, smooth: bool, iterations: int) 
             "returning the best path so far"
         )
     status = Status.CANCELLED if run.stopped is Status.CANCELLED else Status.SOLVED
-    raw = lat.env.cell_centers(lat.cells[run.best_nodes])
-    path = raw
-    if smooth:
-        visible = line_of_sight(lat.env)
-        best = np.inf
-        for walk in run.elite or [run.best_nodes]:
-            centres = lat.env.cell_centers(lat.cells[walk])
-            pulled = metrics.smooth(centres, visible)
-            if metrics.length(pulled) < best - 1e-9:
-                best, path = metrics.length(pulled), pulled
-    uv = lat.env.to_grid_coords(path)
-    cells = np.column_stack([np.floor(uv[:, 1]), np.floor(uv[:, 0])]).astype(np.int64)
+    stages: list[Stage] = run.payload
+    raw, path = stages[0].path, stages[-1].path
+    if stages[-1].name == "refine":
+        cells = vertex_cells(lat.env, path)
+    else:
+        uv = lat.env.to_grid_coords(path)
+        cells = np.column_stack([np.floor(uv[:, 1]), np.floor(uv[:, 0])]).astype(np.int64)
     return PlanResult(
         status,
         path=path,
         cells=cells,
         raw=RawPath(raw, metrics.length(raw), metrics.turns(raw)),
         convergence=run.convergence,
+        stages=stages,
         warnings=warnings,
     )
-
-
-def line_of_sight(env: GridEnv) -> Callable[[np.ndarray, np.ndarray], bool]:
-    """``env.segment_free`` for two world points, without the per-call array conversions
-    (the same kernel, ``segment_free_uv``)."""
-    h = env.shape[0]
-    ox, oy = env.origin
-    res = env.resolution
-    blocked = env.blocked
-
-    def visible(a: np.ndarray, b: np.ndarray) -> bool:
-        return bool(
-            segment_free_uv(
-                blocked,
-                (a[0] - ox) / res,
-                h - (a[1] - oy) / res,
-                (b[0] - ox) / res,
-                h - (b[1] - oy) / res,
-            )
-        )
-
-    return visible
 
 
 def trivial_result(lat: Lattice) -> PlanResult:
@@ -153,4 +148,5 @@ def trivial_result(lat: Lattice) -> PlanResult:
         cells=cells,
         raw=RawPath(raw, 0.0, 0),
         convergence=Convergence.empty(0),
+        stages=[Stage("walk", raw)],
     )

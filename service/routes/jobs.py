@@ -310,15 +310,18 @@ def _unreported(record: JobRecord, last: int) -> list[dict[str, Any]]:
     history = (record.result or {}).get("convergence") or {}
     iterations = history.get("iteration") or []
     best = history.get("best_length") or []
+    walk = history.get("best_walk_length") or []
     elapsed = history.get("elapsed_ms") or []
     rows = []
     for i, iteration in enumerate(iterations):
         if iteration > last and i < len(best) and i < len(elapsed):
             length = best[i]
+            walked = walk[i] if i < len(walk) else None
             rows.append(
                 {
                     "iteration": iteration,
                     "best_length": length if length is None or math.isfinite(length) else None,
+                    "best_walk_length": walked if walked is None or math.isfinite(walked) else None,
                     "elapsed_ms": elapsed[i] or 0.0,
                 }
             )

@@ -35,7 +35,10 @@ def open_problem() -> Problem:
 
 
 def check_history(result: PlanResult) -> None:
-    """The convergence invariants of ALGORITHMS.md §0."""
+    """The convergence invariants of ALGORITHMS.md §0 and issue 9: ``best_walk_length`` is the
+    running minimum of the raw iteration-best walks, ``best_length`` the best final stage so
+    far (never longer than the best walk: stages only shorten), its last value ``length``, and
+    ``best_iteration`` its first iteration at that value."""
     conv = result.convergence
     assert conv is not None and conv.iterations == result.iterations
     finite = np.isfinite(conv.best_length)
@@ -46,14 +49,22 @@ def check_history(result: PlanResult) -> None:
     assert np.array_equal(np.isnan(conv.iteration_best), none)
     assert np.array_equal(np.isnan(conv.mean_length), none)
     running = np.fmin.accumulate(conv.iteration_best)
-    assert np.allclose(conv.best_length[finite], running[finite])
+    walk = np.isfinite(conv.best_walk_length)
+    assert np.array_equal(walk, finite)
+    assert np.allclose(conv.best_walk_length[walk], running[walk])
+    assert np.all(conv.best_length[finite] <= conv.best_walk_length[finite] + 1e-9)
     assert np.all(conv.mean_length[~none] >= conv.iteration_best[~none] - 1e-12)
     assert np.all((conv.arrived_fraction >= 0) & (conv.arrived_fraction <= 1))
     assert np.all(np.diff(conv.elapsed_ms) >= 0)
     if result.path is not None:
         final = best[-1]
-        assert result.best_iteration == int(np.flatnonzero(conv.best_length == final)[0]) + 1
-        assert result.raw is not None and result.raw.length == pytest.approx(final)
+        assert final == pytest.approx(result.length, abs=1e-12)
+        assert result.best_iteration == int(np.flatnonzero(conv.best_length <= final)[0]) + 1
+        assert result.stages[-1].length == pytest.approx(result.length)
+        assert result.raw is not None and result.raw.length == pytest.approx(
+            result.stages[0].length
+        )
+        assert result.raw.length >= conv.best_walk_length[-1] - 1e-9
 
 
 # -- reproducibility -------------------------------------------------------------------------
@@ -100,7 +111,8 @@ def test_convergence_columns_follow_the_common_model(name: str, map_index: int) 
 def test_iteration_best_is_null_exactly_when_no_ant_arrived() -> None:
     # A dead-end pocket next to the start traps most ants of a one-ant colony.
     env = GridEnv.from_rows(["....#....", ".##.#.##.", ".#..#..#.", ".#.###.#.", "........."])
-    result = runner.run("aco", Problem(env, (2.5, 2.5), (5.5, 2.5)), {"ants": 1}, seed=3)
+    params = {"ants": 1, "dead_end": "discard", "heuristic": "goal_distance", "pheromone": "cell"}
+    result = runner.run("aco", Problem(env, (2.5, 2.5), (5.5, 2.5)), params, seed=3)
     conv = result.convergence
     assert 0 < (conv.arrived_fraction == 0).sum() < conv.iterations  # both cases occur
     check_history(result)
@@ -229,7 +241,9 @@ def test_other_motion_models_give_valid_paths(name: str, motion: Motion) -> None
 
 def test_one_classic_deposit_by_hand() -> None:
     env, graph = corridor()
-    params = classic.AcoParams(ants=1, iterations=1, tau0=1.0, evaporation=0.1, Q=1.0)
+    params = classic.AcoParams(
+        ants=1, iterations=1, tau0=1.0, evaporation=0.1, Q=1.0, pheromone="cell"
+    )
     rules = classic.classic_rules(
         np.array([2.0, 1.0, 0.0]), np.maximum(graph.neighbours, 0), graph.neighbours >= 0, 1.0,
         params,
@@ -250,7 +264,7 @@ def test_walk_resumes_when_random_numbers_or_room_run_out() -> None:
     offset = np.zeros(3, dtype=np.int64)
     lengths = np.zeros(2)
     turns = np.zeros(2, dtype=np.int64)
-    visited = np.zeros(3, dtype=np.bool_)
+    visited = np.zeros(4, dtype=np.int64)  # tabu stamps, the last one used in visited[3]
 
     def walk(first: int, uniforms: np.ndarray, nodes: np.ndarray) -> int:
         slots = np.zeros(len(nodes), dtype=np.int32)
@@ -262,13 +276,12 @@ def test_walk_resumes_when_random_numbers_or_room_run_out() -> None:
 
     nodes = np.zeros(6, dtype=np.int32)
     assert walk(0, np.full(3, 0.5), nodes) == 1  # ant 0 used two numbers, ant 1 ran out
-    assert not visited.any()
+    assert visited[3] == 2  # two ants started (one stamp each)
     assert offset[1] == 3 and lengths[0] == 2.0 and nodes[:3].tolist() == [0, 1, 2]
     assert walk(1, np.full(2, 0.5), nodes) == 2
     assert offset.tolist() == [0, 3, 6] and nodes[3:].tolist() == [0, 1, 2]
     short = np.zeros(4, dtype=np.int32)
     assert walk(0, np.full(9, 0.5), short) == -2  # ant 1 does not fit: grow, resume at 1
-    assert not visited.any()
 
 
 def test_empty_convergence_has_no_best_iteration() -> None:

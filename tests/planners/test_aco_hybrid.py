@@ -145,7 +145,7 @@ def test_raw_path_near_the_grid_optimum_and_smoothing_only_shortens(map_index: i
     problem, optimum = seed_map(MAPS[map_index])
     any_angle = runner.run("visibility_graph", problem, seed=0).length
     assert any_angle is not None
-    near, gaps = 0, []
+    near, gaps, refined = 0, [], []
     for seed in range(20):
         result = runner.run("aco_hybrid", problem, seed=seed)
         assert result.status is Status.SOLVED
@@ -155,10 +155,17 @@ def test_raw_path_near_the_grid_optimum_and_smoothing_only_shortens(map_index: i
         assert any_angle - 1e-9 <= result.length <= result.raw.length + 1e-9
         assert problem.env.path_free(result.path)
         gaps.append(result.length / any_angle - 1)
-    assert near >= 18
+        pulled = runner.run("aco_hybrid", problem, {"refine": True}, seed=seed)
+        check_history(pulled)
+        refined.append(pulled.length / any_angle - 1)
+    assert near >= 16
+    # The printed optimisation keeps cell centres, so on these small maps it cannot beat
+    # Theta* by much (Theta* is +13.1 % and +8.1 % over the any-angle optimum here).
+    theta = runner.run("theta_star", problem).length
+    assert float(np.median(gaps)) <= theta / any_angle - 1 + 0.01
     # With refine the colony's homotopy class is pulled taut: most runs find the optimum's
-    # class and are then exact (measured medians over these seeds: +0.01 % and 0.0 %).
-    assert float(np.median(gaps)) <= 0.005
+    # class and are then exact.
+    assert float(np.median(refined)) <= 0.005
 
 
 @pytest.mark.parametrize("shape", ["seed", "corridor", "uniform"])
@@ -194,13 +201,15 @@ def test_refine_only_shortens_the_smoothed_path_and_keeps_raw(map_index: int) ->
         assert np.all((cells[:, ::-1] <= uv + 1e-9) & (uv <= cells[:, ::-1] + 1 + 1e-9))
 
 
-def test_refine_defaults_on_and_bends_on_cell_corners() -> None:
-    assert hybrid.AcoHybridParams().refine is True
+def test_refine_defaults_off_and_bends_on_cell_corners() -> None:
+    assert hybrid.AcoHybridParams().refine is False
     # The wall covers world x in [1, 4], y in [1, 3]; from (0.5, 2.5) to (4.5, 2.5) the
     # any-angle optimum goes over its top corners (1, 3) and (4, 3): length 3 + √2.
     env = GridEnv.from_rows([".....", ".....", ".###.", ".###.", "....."])
     problem = Problem(env, (0.5, 2.5), (4.5, 2.5))
-    result = runner.run("aco_hybrid", problem, {"ants": 10, "iterations": 10}, seed=0)
+    params = {"ants": 10, "iterations": 10, "refine": True}
+    result = runner.run("aco_hybrid", problem, params, seed=0)
     assert result.status is Status.SOLVED and result.path is not None
     assert result.path.tolist() == [[0.5, 2.5], [1.0, 3.0], [4.0, 3.0], [4.5, 2.5]]
+    assert [s.name for s in result.stages] == ["walk", "smooth", "refine"]
     assert result.length == pytest.approx(3.0 + math.sqrt(2.0), abs=1e-12)

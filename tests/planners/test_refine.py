@@ -14,10 +14,9 @@ import numpy as np
 import pytest
 
 from planners import metrics, runner
-from planners.aco.hybrid import lattice_snap
-from planners.aco.lattice import line_of_sight
 from planners.grid import GridEnv
 from planners.problem import Problem, Status
+from planners.stages import lattice_snap, line_of_sight
 
 # Cell (1, 1) blocked: world square x, y in [1, 2] of a 3×3 map.
 ONE_BLOCK = GridEnv.from_rows(["...", ".#.", "..."])
