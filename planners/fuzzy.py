@@ -130,7 +130,8 @@ class FdtApfParams(FuzzyCommon):
     )
     visit_penalty: float = param(
         30.0,
-        doc="Added to a cell's value per visit, so the agent climbs out of basins (units of A).",
+        doc="Our extension, not in seed 001: added to a cell's value per visit, so the agent "
+        "climbs out of basins (units of A); 0 is the paper's planner, which stays in the U-trap.",
         ge=0.0,
     )
 

@@ -29,7 +29,11 @@ class AcoParams:
     iterations: int = param(100, doc="Colony iterations (seed 002: nc_max).", ge=1, le=10000)
     alpha: float = param(1.0, doc="Pheromone exponent α (seed 002: α).", ge=0.0, le=20.0)
     beta: float = param(
-        5.0, doc="Heuristic exponent β on η = 1/d(j, goal) (seed 002: β).", ge=0.0, le=20.0
+        1.0,
+        doc="Heuristic exponent β on η (seed 002: β; 5 in seed 003's experiment, with the "
+        "printed η; 1 with the 'detour' default, measured in docs/algorithms.md).",
+        ge=0.0,
+        le=20.0,
     )
     evaporation: float = param(
         0.1,
@@ -73,10 +77,10 @@ class AcoParams:
         choices=DEPOSITS,
     )
     tau_ratio: float = param(
-        0.01, doc="τ_min / τ_max of the MAX-MIN bounds (deposit 'mmas').", gt=0.0, le=1.0
+        0.001, doc="τ_min / τ_max of the MAX-MIN bounds (deposit 'mmas').", gt=0.0, le=1.0
     )
     restart_after: int = param(
-        25,
+        0,
         doc="Reset the pheromone after this many iterations without a shorter walk (our "
         "extension; 0 = never, as in seed 002).",
         ge=0,

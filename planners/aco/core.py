@@ -80,7 +80,8 @@ class Learning:
     - ``deposit``: ``paper`` – every arriving ant deposits its ``Δτ`` (seeds 002/004 as
       printed); ``iteration_best`` – only the iteration's shortest walk; ``best_so_far`` – only
       the shortest walk found so far; ``mmas`` – MAX–MIN ant system (Stützle & Hoos 2000): the
-      iteration-best walk, and every ``best_every``-th iteration the best-so-far walk.
+      iteration-best walk, and every ``best_every``-th iteration the best-so-far walk. The
+      best-so-far walk is the answer's walk (shortest final stage after ``finish``).
     - ``adaptive_bounds`` (MAX–MIN): ``τ_max = Δτ_best / evaporation`` (the steady state of a
       walk that deposits every iteration), ``τ_min = tau_ratio · τ_max``; ``τ`` starts at (and
       restarts to) the initial pheromone rescaled so its largest value is ``τ_max``, once the
@@ -222,9 +223,6 @@ def run_colony(
             walk = nodes[offset[winner] : offset[winner + 1]]
             if lengths[winner] < best_walk - 1e-12:
                 best_walk = float(lengths[winner])
-                best_walk_nodes = walk.copy()
-                best_walk_slots = slots[offset[winner] : offset[winner + 1] - 1].copy()
-                best_walk_amount = float(amounts[winner])
                 improved = True
             key = walk.tobytes()
             if key not in seen:
@@ -238,6 +236,11 @@ def run_colony(
                     best_length, best_payload = final, payload
                     best_turns = int(turns[winner])
                     best_nodes = walk.astype(np.int64)
+                    # the best-so-far deposit reinforces the answer's walk: what is reported
+                    # is what the colony learns (its final stage may beat a shorter walk's)
+                    best_walk_nodes = walk.copy()
+                    best_walk_slots = slots[offset[winner] : offset[winner + 1] - 1].copy()
+                    best_walk_amount = float(amounts[winner])
                     improved = True
             history.iteration_best[it] = lengths[winner]
             history.mean_length[it] = lengths[arrived].mean()

@@ -144,10 +144,10 @@ class AcoHybridParams:
         choices=DEPOSITS,
     )
     tau_ratio: float = param(
-        0.01, doc="τ_min / τ_max of the MAX-MIN bounds (deposit 'mmas').", gt=0.0, le=1.0
+        0.001, doc="τ_min / τ_max of the MAX-MIN bounds (deposit 'mmas').", gt=0.0, le=1.0
     )
     restart_after: int = param(
-        25,
+        0,
         doc="Reset the pheromone after this many iterations without a shorter walk (our "
         "extension; 0 = never, as in seed 004).",
         ge=0,

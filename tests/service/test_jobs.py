@@ -204,9 +204,15 @@ def test_sse_stream_has_one_progress_event_per_iteration_then_the_result(
     assert all(p["elapsed_ms"] >= 0 for p in progress)
     lengths = [p["best_length"] for p in progress if p["best_length"] is not None]
     assert lengths and all(a >= b - 1e-9 for a, b in zip(lengths, lengths[1:], strict=False))
+    # best_length is the final stage (what `length` measures), best_walk_length the raw walk
+    assert all(
+        p["best_length"] <= p["best_walk_length"] + 1e-9
+        for p in progress
+        if p["best_length"] is not None
+    )
     result = events[-1][1]
     assert result["status"] == "SOLVED"
-    assert result["length"] <= lengths[-1] + 1e-9  # smoothing never lengthens the best path
+    assert result["length"] == pytest.approx(lengths[-1], abs=1e-9)
     assert result["convergence"]["iteration"] == list(range(1, iterations + 1))
 
 

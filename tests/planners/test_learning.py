@@ -1,0 +1,217 @@
+"""Issue 9: the grid colonies learn, on maps nobody tuned for (generated here from fixed seeds,
+and Moving AI maps), and every paper option still runs as printed.
+
+Default run: 5 seeds per density on 100×100 random grids (10–25 % obstacles). ``slow``: the
+full 10 seeds, pheromone against ``alpha = 0``, the first and last iterations, Moving AI maps.
+Figures measured for docs/algorithms.md come from ``python benchmarks/scoreboard.py``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from planners import runner
+from planners.aco import classic
+from planners.aco.core import Learning, run_colony
+from planners.aco.lattice import grid_lattice
+from planners.grid import GridEnv
+from planners.problem import Budget, Motion, PlanResult, Problem, Status
+from tests.planners.generated import (
+    MOVINGAI_CASES,
+    compute_optima,
+    grid_key,
+    movingai_problem,
+    random_grid,
+    stored_optima,
+)
+
+DENSITIES = (0.10, 0.15, 0.20, 0.25)
+SYNC_LIMIT_S = 30.0  # PLANNER_SYNC_TIME_LIMIT_S default
+
+
+def runs(name: str, density: float, seeds: range, params: dict | None = None) -> list[PlanResult]:
+    return [
+        runner.run(name, random_grid(100, density, s), params, seed=s, budget=Budget(SYNC_LIMIT_S))
+        for s in seeds
+    ]
+
+
+def gaps(results: list[PlanResult], density: float, seeds: range, *, any_angle: bool) -> list:
+    """Final length over the exact optimum (stored: the visibility graph of a 100×100 random
+    grid takes 10–30 s; ``test_stored_optima_are_exact`` recomputes a sample)."""
+    optima = stored_optima()
+    out = []
+    for result, s in zip(results, seeds, strict=True):
+        optimum = optima[grid_key(density, s)]["any_angle" if any_angle else "grid"]
+        out.append(result.length / optimum if result.solved else np.inf)
+    return out
+
+
+def check_aco(density: float, seeds: range) -> None:
+    results = runs("aco", density, seeds)
+    arrived = sum(r.status is Status.SOLVED for r in results)
+    assert arrived >= 0.95 * len(results)
+    assert float(np.median(gaps(results, density, seeds, any_angle=False))) <= 1.20
+
+
+def check_hybrid(density: float, seeds: range) -> None:
+    results = runs("aco_hybrid", density, seeds, {"refine": False})
+    assert all(r.status is Status.SOLVED for r in results)  # no TIMEOUT within the sync limit
+    assert all(not r.warnings for r in results)  # and no iteration cut short by the budget
+    assert float(np.median(gaps(results, density, seeds, any_angle=True))) <= 1.10
+
+
+@pytest.mark.parametrize("density", DENSITIES)
+def test_aco_arrives_and_is_near_the_grid_optimum(density: float) -> None:
+    check_aco(density, range(5))
+
+
+@pytest.mark.parametrize("density", DENSITIES)
+def test_aco_hybrid_is_near_the_any_angle_optimum_without_refine(density: float) -> None:
+    check_hybrid(density, range(5))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("density", DENSITIES)
+def test_targets_over_ten_seeds(density: float) -> None:
+    check_aco(density, range(10))
+    check_hybrid(density, range(10))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["aco", "aco_hybrid"])
+def test_pheromone_beats_alpha_zero_and_the_colony_improves(name: str) -> None:
+    wins, total, improving = 0, 0, 0
+    for density in DENSITIES:
+        for s in range(10):
+            problem = random_grid(100, density, s)
+            on = runner.run(name, problem, seed=s)
+            off = runner.run(name, problem, {"alpha": 0.0}, seed=s)
+            wins += on.length < off.length - 1e-9
+            total += 1
+            walks = on.convergence.iteration_best
+            improving += np.nanmean(walks[-10:]) < np.nanmean(walks[:10])
+    assert wins >= 0.8 * total
+    assert improving >= 0.8 * total
+
+
+def test_stored_optima_cover_every_generated_map_and_match_a_sample() -> None:
+    optima = stored_optima()
+    assert len(optima) == 4 * 10 + len(MOVINGAI_CASES)
+    for density in DENSITIES:  # the grid optimum is cheap: check every map
+        for s in range(10):
+            assert optima[grid_key(density, s)]["grid"] == pytest.approx(
+                runner.optimal_length(random_grid(100, density, s), any_angle=False), abs=1e-9
+            )
+    for scenario, line in MOVINGAI_CASES:
+        entry = optima[f"{scenario}:{line}"]
+        assert entry["grid"] == pytest.approx(entry["published"], rel=1e-6, abs=1e-5)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("density", DENSITIES)
+def test_stored_any_angle_optima_are_exact(density: float) -> None:
+    for s in (0, 9):
+        exact = compute_optima(random_grid(100, density, s))
+        assert stored_optima()[grid_key(density, s)] == pytest.approx(exact, abs=1e-9)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("scenario", "line"), MOVINGAI_CASES)
+def test_moving_ai_maps(scenario: str, line: int) -> None:
+    problem, optimum = movingai_problem(scenario, line)
+    any_angle = stored_optima()[f"{scenario}:{line}"]["any_angle"]
+    aco = [runner.run("aco", problem, seed=s) for s in range(5)]
+    assert all(r.solved for r in aco)
+    assert float(np.median([r.length for r in aco])) <= 1.20 * optimum
+    hybrid = [runner.run("aco_hybrid", problem, seed=s) for s in range(5)]
+    assert all(r.solved for r in hybrid)
+    assert float(np.median([r.length for r in hybrid])) <= 1.15 * any_angle
+
+
+# -- the paper options -------------------------------------------------------------------------
+
+PAPER = {
+    "aco": {
+        "heuristic": "goal_distance",
+        "beta": 5.0,
+        "deposit": "paper",
+        "dead_end": "discard",
+        "pheromone": "cell",
+        "restart_after": 0,
+    },
+    "aco_hybrid": {
+        "heuristic": "paper",
+        "beta": 6.0,
+        "deposit": "paper",
+        "dead_end": "discard",
+        "pheromone": "cell",
+        "restart_after": 0,
+        "angle_power": 1.0,
+    },
+}
+
+
+@pytest.mark.parametrize("name", ["aco", "aco_hybrid"])
+def test_each_paper_option_plans_on_a_small_map(name: str) -> None:
+    env = GridEnv.from_rows(["........", "..##....", "..##.#..", "......#.", "........"])
+    problem = Problem(env, (0.5, 4.5), (7.5, 0.5))
+    for option, value in PAPER[name].items():
+        result = runner.run(name, problem, {option: value, "iterations": 20}, seed=1)
+        assert result.solved and result.params[option] == value, option
+    result = runner.run(name, problem, {**PAPER[name], "iterations": 20}, seed=1)
+    assert result.solved and env.path_free(result.path)
+
+
+# -- the learning rules by hand ----------------------------------------------------------------
+
+
+def test_backtracking_ant_arrives_past_a_dead_end_and_keeps_no_loop() -> None:
+    # From (2, 0) a greedy ant goes right into the pocket of row 2; back out and round the top.
+    env = GridEnv.from_rows(["....", ".##.", "...#"])
+    lat = grid_lattice(env, Motion(4), (2, 0), (1, 3))
+    params = classic.AcoParams(pheromone="cell")
+    rules = classic.classic_rules(
+        lat.goal_distance(), lat.targets(), lat.graph.neighbours >= 0, 1.0, params
+    )
+    for backtrack, arrivals in ((True, 20), (False, None)):
+        run = run_colony(
+            lat.graph, rules, ants=20, iterations=1, alpha=1.0, evaporation=0.1,
+            rng=np.random.default_rng(0), budget=Budget(), learning=Learning(backtrack=backtrack),
+        )  # fmt: skip
+        if arrivals is not None:
+            assert run.convergence.arrived_fraction[0] == 1.0
+            assert run.best_nodes is not None and len(set(run.best_nodes)) == len(run.best_nodes)
+        else:
+            assert run.convergence.arrived_fraction[0] < 1.0  # some are discarded in the pocket
+
+
+def test_max_min_bounds_follow_the_best_walk() -> None:
+    # A 1×3 corridor: one walk of 2 m; τ_max = (Q/L)/evaporation = 0.5/0.1 = 5; every move
+    # starts at τ_max, the unused ones evaporate to τ_min = 0.01·τ_max within 60 iterations.
+    env = GridEnv.from_rows(["..."])
+    lat = grid_lattice(env, Motion(), (0, 0), (0, 2))
+    params = classic.AcoParams(pheromone="edge", Q=1.0)
+    rules = classic.classic_rules(
+        lat.goal_distance(), lat.targets(), lat.graph.neighbours >= 0, 1.0, params
+    )
+    learning = Learning(deposit="mmas", adaptive_bounds=True, tau_ratio=0.01)
+    run = run_colony(
+        lat.graph, rules, ants=3, iterations=60, alpha=1.0, evaporation=0.1,
+        rng=np.random.default_rng(0), budget=Budget(), learning=learning,
+    )  # fmt: skip
+    assert run.pheromone is not None
+    assert run.pheromone.max() == pytest.approx(5.0)
+    assert run.pheromone.min() == pytest.approx(0.05)
+
+
+def test_quality_warnings_name_the_gap_and_the_detour() -> None:
+    env = GridEnv.from_rows(["." * 12] * 12)
+    problem = Problem(env, (0.5, 0.5), (11.5, 11.5))
+    params = {"ants": 1, "iterations": 1, "alpha": 0.0, "beta": 0.0}
+    wander = runner.run("aco", problem, params, seed=3, compare_optimal=True)
+    assert wander.optimality_gap is not None and wander.optimality_gap > 0.5
+    assert any("longer than the optimum" in w for w in wander.warnings)
+    exact = runner.run("astar", problem, compare_optimal=True)
+    assert exact.warnings == []
