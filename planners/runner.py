@@ -157,7 +157,7 @@ def to_world(result: PlanResult, problem: Problem, offset: np.ndarray | None) ->
     if offset is None:
         return result
     start, goal = np.array(problem.start[:2], float), np.array(problem.goal[:2], float)
-    for holder in (result, result.raw):
+    for holder in (result, result.raw, *result.stages):
         if holder is None or holder.path is None:
             continue
         path = np.asarray(holder.path, dtype=float) + offset

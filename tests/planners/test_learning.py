@@ -106,7 +106,7 @@ def test_stored_optima_cover_every_generated_map_and_match_a_sample() -> None:
             )
     for scenario, line in MOVINGAI_CASES:
         entry = optima[f"{scenario}:{line}"]
-        assert entry["grid"] == pytest.approx(entry["published"], rel=1e-6, abs=1e-5)
+        assert entry["grid"] == pytest.approx(entry["published"], abs=5e-4)  # 6 digits printed
 
 
 @pytest.mark.slow
