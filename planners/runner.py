@@ -419,3 +419,6 @@ def warm_up() -> None:
             params = dict(REGISTRY[name].warm_params)
             run(name, problem, params, seed=0, budget=Budget(30.0))
     mapf_runner.warm_up()
+    from planners.fleet import matrix  # imports this module: loaded here, not at import time
+
+    matrix.warm_up()

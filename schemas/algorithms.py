@@ -49,6 +49,7 @@ class Limits(BaseModel):
     job_ttl_s: float
     max_waypoints: int
     max_output_poses: int
+    max_matrix_cells: int
 
 
 class AlgorithmsResponse(BaseModel):

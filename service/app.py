@@ -23,7 +23,7 @@ from service.compression import GunzipRequest
 from service.errors import PROBLEM_JSON
 from service.jobs import start_jobs
 from service.middleware import BodyLimit, CatchAll
-from service.routes import algorithms, batch, health, jobs, mapf, maps, plan, ui
+from service.routes import algorithms, batch, health, jobs, mapf, maps, matrix, plan, ui
 from service.settings import Settings
 
 log = logging.getLogger("service")
@@ -76,6 +76,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     errors.install(app)
     app.include_router(plan.router)
     app.include_router(mapf.router)
+    app.include_router(matrix.router)
     app.include_router(algorithms.router)
     app.include_router(health.router)
     app.include_router(jobs.router)

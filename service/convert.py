@@ -21,7 +21,14 @@ from planners.grid import GridEnv
 from planners.maps import parse_movingai, parse_occupancy_grid, parse_ros_map, quaternion_yaw
 from planners.polygons import PolygonEnv
 from planners.problem import Motion, PlanResult, Problem
-from schemas.maps import GridMap, MapRef, MapSource, MovingAiMap, OccupancyGridMap, PolygonMap
+from schemas.maps import (
+    GridMap,
+    MapRef,
+    MapSource,
+    MovingAiMap,
+    OccupancyGridMap,
+    PolygonMap,
+)
 from schemas.requests import RequestBase
 from service.errors import ProblemError, field_error
 from service.settings import Settings

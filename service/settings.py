@@ -75,6 +75,9 @@ class Settings(BaseSettings):
     max_output_poses: int = Field(
         default=100_000, ge=2, description="Poses of one nav_path (path length / pose_spacing)."
     )
+    max_matrix_cells: int = Field(
+        default=10_000, ge=1, description="sources x targets of one POST /v1/matrix."
+    )
     sync_time_limit_s: float = Field(
         default=30.0, gt=0, description="Largest (and default) time_limit_s of POST /v1/plan."
     )

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 import shapely
 
+from planners.fleet.matrix import MatrixResult, cost_matrix
 from planners.fleet.route import Route, plan_route
 from planners.grid import GridEnv
 from planners.mapf import runner as mapf_runner
@@ -97,8 +98,21 @@ class MapfTask:
     progress: bool = True
 
 
-AnyTask = Task | MapfTask
-AnyResult = PlanResult | MapfResult
+@dataclass(frozen=True)
+class MatrixTask:
+    """Sources x targets on one map (picklable): ``POST /v1/matrix``, or a block of its rows."""
+
+    task_id: str
+    problem: Problem | RegisteredProblem  # the map, robot radius and motion (no start/goal)
+    sources: Any  # (S, 2) float array
+    targets: Any  # (T, 2) float array
+    time_limit_s: float
+    slot: int = -1
+    progress: bool = False
+
+
+AnyTask = Task | MapfTask | MatrixTask
+AnyResult = PlanResult | MapfResult | MatrixResult
 
 
 @dataclass
@@ -280,6 +294,12 @@ def plan_task(task: AnyTask, budget: Budget) -> AnyResult:
     map comes from this worker's cache, or ``MapMissing``)."""
     if isinstance(task, MapfTask):
         return _solve_mapf(task, budget)
+    if isinstance(task, MatrixTask):
+        problem = bind(task.problem)
+        return cost_matrix(
+            problem.env, task.sources, task.targets, robot_radius=problem.robot_radius,
+            motion=problem.motion, budget=budget, prepared=problem.prepared,
+        )  # fmt: skip
     return plan_route(
         task.algorithm,
         bind(task.problem),

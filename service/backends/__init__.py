@@ -7,7 +7,7 @@ from collections.abc import Awaitable, Callable
 from dataclasses import replace
 from typing import TypeVar
 
-from service.worker import AnyTask, MapMissing, RegisteredProblem, Task
+from service.worker import AnyTask, MapMissing, MatrixTask, RegisteredProblem, Task
 
 T = TypeVar("T")
 
@@ -16,7 +16,7 @@ async def with_map_on_miss(run_once: Callable[[AnyTask], Awaitable[T]], task: An
     """Run ``task``; one on a registered map goes without the map first, and once more with it
     when the worker that took it answers ``MapMissing`` (``service.worker``): a map crosses to
     each worker once, not once per plan."""
-    if not isinstance(task, Task):
+    if not isinstance(task, Task | MatrixTask):
         return await run_once(task)
     problem = task.problem
     if not isinstance(problem, RegisteredProblem) or problem.source is None:
