@@ -190,6 +190,68 @@ MAPF_REQUEST_EXAMPLES: dict[str, dict[str, Any]] = {
     },
 }
 
+# POST /v1/maps: the tiny grid above in every grid encoding (all five register to one id, the
+# digest of the normalised map), and a polygon map.
+_TINY_PGM = "UDUKNSAzCjI1NQr+/v7+AP4AAP4A/v7+/v4="  # P5 5x3: 254 free, 0 occupied, top row first
+MAP_EXAMPLES: dict[str, dict[str, Any]] = {
+    "grid_rows": {"summary": "grid: Moving AI characters, top row first", "value": _TINY_ROWS},
+    "grid_cells": {
+        "summary": "grid: 0/1 cells, top row first",
+        "value": {
+            "kind": "grid",
+            "resolution": 1.0,
+            "origin": [0, 0],
+            "cells": [[0, 0, 0, 0, 1], [0, 1, 1, 0, 1], [0, 0, 0, 0, 0]],
+        },
+    },
+    "movingai": {
+        "summary": "movingai: a .map file's text",
+        "value": {
+            "kind": "movingai",
+            "text": "type octile\nheight 3\nwidth 5\nmap\n....@\n.@@.@\n.....\n",
+        },
+    },
+    "occupancy_grid": {
+        "summary": "occupancy_grid: nav_msgs/OccupancyGrid as JSON, bottom row first",
+        "value": {
+            "kind": "occupancy_grid",
+            "info": {
+                "resolution": 1.0,
+                "width": 5,
+                "height": 3,
+                "origin": {
+                    "position": {"x": 0.0, "y": 0.0, "z": 0.0},
+                    "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0},
+                },
+            },
+            "data": [0, 0, 0, 0, 0, 0, 100, 100, 0, 100, 0, 0, 0, 0, 100],
+        },
+    },
+    "ros_map": {
+        "summary": "ros_map: map_server YAML and a base64 PGM",
+        "value": {
+            "kind": "ros_map",
+            "yaml": "image: tiny.pgm\nresolution: 1.0\norigin: [0.0, 0.0, 0.0]\nnegate: 0\n"
+            "occupied_thresh: 0.65\nfree_thresh: 0.196\n",
+            "image": _TINY_PGM,
+        },
+    },
+    "polygons": {"summary": "polygons: bounds and obstacle rings", "value": _FACTORY},
+}
+# The id POST /v1/maps gives every grid example above (a digest: the same on every server).
+TINY_MAP_ID = "3ec17fd07c6ffc0c13003fc3f294cf86"
+REGISTERED_MAP_PLAN_EXAMPLE: dict[str, Any] = {
+    "summary": "A registered map by id · A*",
+    "description": "After POST /v1/maps with any encoding of the tiny grid, plans name it by "
+    "id instead of sending it again.",
+    "value": {
+        "map": {"id": TINY_MAP_ID},
+        "start": [0.5, 2.5],
+        "goal": [4.5, 0.5],
+        "algorithm": "astar",
+    },
+}
+
 # The app's answer to PLAN_REQUEST_EXAMPLES["grid_rows_astar"] (planning time aside).
 PLAN_RESULT_EXAMPLE: dict[str, Any] = {
     "status": "SOLVED",

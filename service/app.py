@@ -125,10 +125,12 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
 
 
 # operationId -> its request examples (a job takes either body)
+_BY_ID = {"registered_map_astar": examples.REGISTERED_MAP_PLAN_EXAMPLE}
 _BODY_EXAMPLES = {
-    "plan": (examples.PLAN_REQUEST_EXAMPLES,),
+    "plan": (examples.PLAN_REQUEST_EXAMPLES, _BY_ID),
     "planMapf": (examples.MAPF_REQUEST_EXAMPLES,),
-    "createJob": (examples.PLAN_REQUEST_EXAMPLES, examples.MAPF_REQUEST_EXAMPLES),
+    "createJob": (examples.PLAN_REQUEST_EXAMPLES, _BY_ID, examples.MAPF_REQUEST_EXAMPLES),
+    "registerMap": (examples.MAP_EXAMPLES,),
 }
 
 

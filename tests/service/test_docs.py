@@ -18,10 +18,13 @@ from httpx import Client
 from planners.registry import REGISTRY
 from schemas.examples import (
     JOB_EXAMPLE,
+    MAP_EXAMPLES,
     MAPF_REQUEST_EXAMPLES,
     PLAN_REQUEST_EXAMPLES,
     PLAN_RESULT_EXAMPLE,
     PROBLEM_EXAMPLE,
+    REGISTERED_MAP_PLAN_EXAMPLE,
+    TINY_MAP_ID,
 )
 
 STATIC = Path(__file__).resolve().parents[2] / "service" / "static"
@@ -87,10 +90,12 @@ def test_request_examples_cover_every_map_kind_and_planner_family(spec: dict[str
 
     covered = {family(v["algorithm"]) for v in values}
     assert {family(name) for name in REGISTRY} <= covered
+    by_id = {"registered_map_astar": REGISTERED_MAP_PLAN_EXAMPLE}
     expected = {
-        "plan": PLAN_REQUEST_EXAMPLES,
+        "plan": {**PLAN_REQUEST_EXAMPLES, **by_id},
         "planMapf": MAPF_REQUEST_EXAMPLES,
-        "createJob": {**PLAN_REQUEST_EXAMPLES, **MAPF_REQUEST_EXAMPLES},
+        "createJob": {**PLAN_REQUEST_EXAMPLES, **by_id, **MAPF_REQUEST_EXAMPLES},
+        "registerMap": MAP_EXAMPLES,
     }
     for op, wanted in expected.items():
         (operation,) = [o for o in operations(spec).values() if o["operationId"] == op]
@@ -103,12 +108,22 @@ def test_request_examples_cover_every_map_kind_and_planner_family(spec: dict[str
 
 def test_examples_validate_against_the_schema(spec: dict[str, Any]) -> None:
     ops = {op["operationId"]: op for op in operations(spec).values()}
-    for op in ("plan", "planMapf", "createJob"):
+    # one map example per map kind the API accepts
+    members = ops["registerMap"]["requestBody"]["content"]["application/json"]["schema"]
+    names = [m["$ref"].rsplit("/", 1)[1] for m in members.get("oneOf", members.get("anyOf", []))]
+    kind_schemas = [spec["components"]["schemas"][n]["properties"]["kind"] for n in names]
+    kinds = {k.get("const", k.get("default")) for k in kind_schemas}
+    assert kinds and kinds == {e["value"]["kind"] for e in MAP_EXAMPLES.values()}
+    for op in ("plan", "planMapf", "createJob", "registerMap"):
         body = ops[op]["requestBody"]["content"]["application/json"]
         check = validator(spec, body["schema"])
         for name, example in body["examples"].items():
             errors = [e.message for e in check.iter_errors(example["value"])]
             assert not errors, (op, name, errors)
+        if op == "registerMap":
+            assert not check.is_valid({"kind": "grid", "resolution": -1, "rows": ["."]})
+            assert not check.is_valid({"kind": "hexagons"})
+            continue
         mapf = dict(MAPF_REQUEST_EXAMPLES["mapf_lacam"]["value"])
         assert not check.is_valid({**mapf, "agents": []}), op  # at least one robot
     for op in ("plan", "createJob"):
@@ -141,6 +156,16 @@ def test_request_examples_are_solved_and_answers_are_real(api: Client) -> None:
         response = api.post("/v1/mapf", json=example["value"])
         assert response.status_code == 200, (name, response.text)
         assert response.json()["status"] == "SOLVED", name
+    ids = set()
+    for name, example in MAP_EXAMPLES.items():
+        response = api.post("/v1/maps", json=example["value"])
+        assert response.status_code in (200, 201), (name, response.text)
+        if example["value"]["kind"] != "polygons":
+            ids.add(response.json()["id"])
+    assert ids == {TINY_MAP_ID}  # every grid encoding is the same map
+    by_id = api.post("/v1/plan", json=REGISTERED_MAP_PLAN_EXAMPLE["value"])
+    assert by_id.status_code == 200, by_id.text
+    assert by_id.json()["length"] == PLAN_RESULT_EXAMPLE["length"]
     request = PLAN_REQUEST_EXAMPLES["grid_rows_astar"]["value"]
     real = api.post("/v1/plan", json=request).json()
     varying = {"planning_time_ms", "seed"}
