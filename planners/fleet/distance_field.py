@@ -48,6 +48,8 @@ def _settle(
     b_head, b_tail = state[B_HEAD], state[B_TAIL]
     remaining, settled = state[REMAINING], state[SETTLED]
     nmoves = moves.shape[0]
+    offsets = moves[:, 0].copy()
+    diag_cost = costs[nmoves - 1] if nmoves > 4 else 0.0
     side_free = np.zeros(4, dtype=np.bool_)
     done = 0
     code = RUNNING
@@ -78,23 +80,24 @@ def _settle(
                 break
         # Settled and blocked cells fail ``cand < g`` by themselves (g <= g_node < cand, and
         # BLOCKED_G < 0), so one array is the whole search state.
-        for k in range(nmoves):
-            nb = node + moves[k, 0]
+        straight = g_node + 1.0
+        for k in range(4):  # orthogonal moves first: they decide which diagonals are open
+            nb = node + offsets[k]
             g_nb = g[nb]
-            if k < 4:
-                side_free[k] = g_nb >= 0.0  # orthogonal moves come first
-            elif (not side_free[moves[k, 1]]) + (not side_free[moves[k, 2]]) > max_pinched:
-                continue  # a diagonal past blocked orthogonal cells
-            cand = g_node + costs[k]
-            if cand >= g_nb:
-                continue
-            g[nb] = cand
-            if k < 4:
-                a_key[a_tail] = cand
+            side_free[k] = g_nb >= 0.0
+            if straight < g_nb:
+                g[nb] = straight
+                a_key[a_tail] = straight
                 a_node[a_tail] = nb
                 a_tail += 1
-            else:
-                b_key[b_tail] = cand
+        diagonal = g_node + diag_cost
+        for k in range(4, nmoves):
+            if (not side_free[moves[k, 1]]) + (not side_free[moves[k, 2]]) > max_pinched:
+                continue  # a diagonal past blocked orthogonal cells
+            nb = node + offsets[k]
+            if diagonal < g[nb]:
+                g[nb] = diagonal
+                b_key[b_tail] = diagonal
                 b_node[b_tail] = nb
                 b_tail += 1
     state[A_HEAD], state[A_TAIL] = a_head, a_tail
@@ -121,6 +124,9 @@ class DistanceField:
             np.empty(capacity), np.empty(capacity, dtype=np.int32),
         ]  # fmt: skip
         self.settled = 0
+        self._targets: np.ndarray | None = None
+        self._mask = np.zeros(0, dtype=np.uint8)
+        self._remaining = 0
 
     def flat(self, cells: np.ndarray) -> np.ndarray:
         """Padded flat indices of ``(N, 2)`` cells (row, col)."""
@@ -134,10 +140,7 @@ class DistanceField:
         ``targets`` (inf where unreachable); stops once every target is settled. The budget's
         status when it runs out."""
         g = self.initial.copy()
-        wanted = np.zeros(g.size, dtype=np.uint8)
-        wanted[targets] = 1
-        wanted[g < 0.0] = 0  # blocked targets are never settled
-        remaining = int(np.count_nonzero(wanted))
+        wanted, remaining = self._wanted(targets)
         a_key, a_node, b_key, b_node = self.queues
         g[source] = 0.0
         a_key[0], a_node[0] = 0.0, source
@@ -159,6 +162,17 @@ class DistanceField:
         self.settled += int(state[SETTLED])
         out: np.ndarray = np.where(g[targets] < 0.0, np.inf, g[targets])
         return out
+
+    def _wanted(self, targets: np.ndarray) -> tuple[np.ndarray, int]:
+        """The target mask and the number of free target cells (kept for repeated targets)."""
+        if self._targets is not None and np.array_equal(self._targets, targets):
+            return self._mask, self._remaining
+        mask = np.zeros(self.initial.size, dtype=np.uint8)
+        mask[targets] = 1
+        mask[self.initial < 0.0] = 0  # blocked targets are never settled
+        self._targets, self._mask = np.array(targets, copy=True), mask
+        self._remaining = int(np.count_nonzero(mask))
+        return mask, self._remaining
 
 
 def _room(
