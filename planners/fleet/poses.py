@@ -32,9 +32,10 @@ def quaternion(yaw: np.ndarray | float) -> np.ndarray:
 
 
 def yaw_of(q: np.ndarray) -> np.ndarray:
-    """Yaw of ``(..., 4)`` quaternions about +z (the inverse of ``quaternion``)."""
-    q = np.asarray(q, dtype=float)
-    out: np.ndarray = 2.0 * np.arctan2(q[..., 2], q[..., 3])
+    """Yaw (rotation about +z, in (−π, π]) of ``(..., 4)`` unit quaternions ``x, y, z, w``;
+    the inverse of ``quaternion``."""
+    x, y, z, w = np.moveaxis(np.asarray(q, dtype=float), -1, 0)
+    out: np.ndarray = np.arctan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
     return out
 
 

@@ -13,6 +13,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from planners.fleet.poses import yaw_of
 from planners.grid import GridEnv
 from planners.problem import InvalidInput
 
@@ -31,7 +32,7 @@ def quaternion_yaw(x: float, y: float, z: float, w: float, *, field: str) -> flo
             "about z is meaningful for a 2-D map.",
             field=field,
         )
-    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+    return float(yaw_of(np.array([x, y, z, w])))
 
 
 def check_unrotated(yaw: float, *, field: str) -> None:

@@ -158,3 +158,18 @@ def test_compare_optimal_sums_the_leg_optima() -> None:
     first = run("visibility_graph", Problem(WALL, (0.5, 0.5), (2.5, 5.5))).length
     second = run("visibility_graph", Problem(WALL, (2.5, 5.5), (5.5, 0.5))).length
     assert result.optimal == pytest.approx(first + second)
+
+
+def test_outputs_default_to_the_map_resolution() -> None:
+    from planners.fleet.route import default_pose_spacing
+
+    grid = GridEnv.from_rows(["....", "...."], resolution=0.25)
+    problem = Problem(grid, (0.1, 0.1), (0.9, 0.4))
+    assert default_pose_spacing(problem) == 0.25
+    result = plan_route("astar", problem, seed=0, route=Route(outputs=("nav_path",)))
+    points = [(p["pose"]["position"]["x"], p["pose"]["position"]["y"])
+              for p in result.nav_path["poses"]]  # fmt: skip
+    assert max(math.dist(a, b) for a, b in zip(points, points[1:], strict=False)) <= 0.25
+    assert result.vda5050 is None
+    assert default_pose_spacing(Problem(SQUARE, (1, 1), (9, 9))) == 10 / 200
+    assert default_pose_spacing(Problem(SQUARE, (1, 1), (9, 9), raster_resolution=0.3)) == 0.3
