@@ -270,6 +270,7 @@ PLAN_RESULT_EXAMPLE: dict[str, Any] = {
     "optimal": 6.0,
     "optimality_gap": 0.0,
     "graph": None,
+    "stages": [{"name": "search", "length": 6.0, "turns": 2}],
     "extras": {},
     "warnings": [],
     "message": "",

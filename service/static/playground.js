@@ -592,6 +592,9 @@ function requestFor(info) {
   if ($("time-limit").value !== "") body.time_limit_s = Number($("time-limit").value);
   if ($("raster").value !== "" && Number($("raster").value) > 0) body.raster_resolution = Number($("raster").value);
   if ($("compare").checked) body.compare_optimal = true;
+  if ($("refine").checked) body.refine = true;
+  if ($("connectivity").value === "4") body.connectivity = 4;
+  if ($("corner-cutting").checked) body.allow_corner_cutting = true;
   return body;
 }
 
@@ -761,7 +764,7 @@ function notesOf(run) {
   const result = run.result;
   if (result) {
     const stages = Array.isArray(result.stages) ? result.stages : [];
-    if (stages.length) notes.push(`stages: ${stages.map((s) => `${s.name} ${fmt(s.length, 2)}`).join(" → ")}`);
+    if (stages.length > 1) notes.push(`stages: ${stages.map((s) => `${s.name} ${fmt(s.length, 2)}`).join(" → ")}`);
     else if (result.raw) notes.push(`raw walk ${fmt(result.raw.length, 2)} m, ${result.raw.turns} turns → smoothed`);
     if (result.optimal != null) notes.push(`${modelOf(run.algorithm)} optimum ${fmt(result.optimal, 3)} m`);
     for (const warning of result.warnings || []) notes.push(`⚠ ${warning}`);

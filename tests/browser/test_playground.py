@@ -101,6 +101,32 @@ def test_compare_two_algorithms_on_an_example(page: Page, server: str) -> None:
     watch.assert_clean()
 
 
+def test_run_options_reach_the_request(page: Page, server: str) -> None:
+    """refine, 4-connected moves and the robot radius as the API sees them."""
+    tab, watch = page
+    open_playground(tab, server)
+    chosen = example("aco_textbook_20x20")
+    tab.get_by_test_id("example-select").select_option(chosen["id"])
+    tab.get_by_test_id("algorithm-select").select_option(["astar", "dijkstra"])
+    tab.locator("#refine").check()
+    tab.locator("#radius").fill("0.2")
+    tab.locator("#connectivity").select_option("4")
+    tab.get_by_test_id("run").click()
+    tab.wait_for_function(
+        "document.querySelectorAll('[data-testid=result-row]').length === 2", timeout=TIMEOUT_MS
+    )
+    base = {"map": chosen["map"], "start": chosen["start"], "goal": chosen["goal"]}
+    for algorithm in ("astar", "dijkstra"):
+        row = tab.locator(f"[data-testid=result-row][data-algorithm={algorithm}]")
+        request = {**base, "algorithm": algorithm, "refine": True, "robot_radius": 0.2}
+        request["connectivity"] = 4
+        answer = httpx.post(f"{server}/v1/plan", json=request, timeout=60).json()
+        assert answer["status"] == "SOLVED" == row.get_attribute("data-status")
+        assert float(row.get_attribute("data-length")) == answer["length"]
+        assert answer["length"] < 42.0  # refined below the 4-connected optimum (README: 42)
+    watch.assert_clean()
+
+
 def test_a_problem_is_shown_with_its_detail(page: Page, server: str) -> None:
     tab, watch = page
     open_playground(tab, server)
