@@ -31,6 +31,7 @@ from planners.params import param
 from planners.problem import Budget, Status
 
 VERTEX, EDGE = 0, 1
+PROBE = 4  # conflicts classified per expansion (ICBS prioritisation)
 
 
 @dataclass(frozen=True)
@@ -55,14 +56,15 @@ class _Node:
     cost: int
     makespan: int
     conflicts: int
-    first: tuple[int, int, int, int, int, int]  # kind, a, b, t, v, u (kind -1: none)
+    first: np.ndarray  # the earliest conflicts, rows (kind, a, b, t, v, u); empty: none
 
 
 @njit(cache=True)
-def _conflicts(padded, lengths, disappear):  # type: ignore[no-untyped-def]
-    """Count of conflicting pairs over time and the earliest conflict (kind, a, b, t, v, u)."""
+def _conflicts(padded, lengths, disappear, limit):  # type: ignore[no-untyped-def]
+    """Count of conflicting pairs over time and the earliest ``limit`` conflicts as rows
+    (kind, a, b, t, v, u), earliest first."""
     n, horizon = padded.shape
-    first = (-1, -1, -1, -1, -1, -1)
+    found = np.full((limit, 6), -1, dtype=np.int64)
     count = 0
     for t in range(horizon):
         for a in range(n):
@@ -73,18 +75,20 @@ def _conflicts(padded, lengths, disappear):  # type: ignore[no-untyped-def]
                 if disappear and t >= lengths[b]:
                     continue
                 vb = padded[b, t]
+                row = (-1, -1, -1, -1, -1, -1)
                 if va == vb:
-                    count += 1
-                    if first[0] < 0:
-                        first = (VERTEX, a, b, t, va, -1)
+                    row = (VERTEX, a, b, t, va, -1)
                 elif t + 1 < horizon and not (
                     disappear and (t + 1 >= lengths[a] or t + 1 >= lengths[b])
                 ):
                     if padded[a, t + 1] == vb and padded[b, t + 1] == va:
-                        count += 1
-                        if first[0] < 0:
-                            first = (EDGE, a, b, t, va, vb)
-    return count, first
+                        row = (EDGE, a, b, t, va, vb)
+                if row[0] >= 0:
+                    if count < limit:
+                        for k in range(6):
+                            found[count, k] = row[k]
+                    count += 1
+    return count, found[: min(count, limit)]
 
 
 def _pad(paths: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
@@ -168,7 +172,7 @@ def plan(
 
     def make(constraints: tuple[tuple[_Constraint, ...], ...], paths: list[np.ndarray]) -> _Node:
         padded, lengths = _pad(paths)
-        count, first = _conflicts(padded, lengths, disappear)
+        count, first = _conflicts(padded, lengths, disappear, PROBE)
         cost = int((lengths - 1).sum())
         return _Node(constraints, paths, cost, int(lengths.max()) - 1, count, first)
 
@@ -186,7 +190,7 @@ def plan(
     nodes = 1
     while open_:
         _, node = heapq.heappop(open_)
-        if node.first[0] < 0:
+        if node.first.shape[0] == 0:
             result = MapfResult(Status.SOLVED, expanded=expanded, iterations=nodes)
             return result, node.paths
         stop = budget.exhausted(nodes if nodes >= params.max_nodes else 0)
@@ -196,19 +200,37 @@ def plan(
             return MapfResult(stop, expanded=expanded, iterations=nodes), None
         if nodes % 64 == 0:
             budget.report(nodes, float(node.cost))
-        kind, a, b, t, v, u = node.first
-        if kind == VERTEX:
-            splits = ((a, _Constraint(VERTEX, t, v)), (b, _Constraint(VERTEX, t, v)))
-        else:
-            splits = ((a, _Constraint(EDGE, t, v, u)), (b, _Constraint(EDGE, t, u, v)))
-        for agent, constraint in splits:
-            mine = (*node.constraints[agent], constraint)
-            cat = _avoidance(node.paths, agent, graph.size, disappear)
-            path, used = _low_level(agent, mine, graph, dist, starts, goals, cat, disappear,
-                                    max_expansions)  # fmt: skip
-            expanded += abs(used)
-            if path.shape[0] == 0:
+        # ICBS's conflict prioritisation: among the earliest PROBE conflicts, split the
+        # first cardinal one (both children cost more), else a semi-cardinal one, else the first
+        best: list[tuple[int, _Constraint, np.ndarray | None]] | None = None
+        best_rank = -1
+        for row in node.first:
+            kind, a, b, t, v, u = (int(x) for x in row)
+            if kind == VERTEX:
+                splits = ((a, _Constraint(VERTEX, t, v)), (b, _Constraint(VERTEX, t, v)))
+            else:
+                splits = ((a, _Constraint(EDGE, t, v, u)), (b, _Constraint(EDGE, t, u, v)))
+            children: list[tuple[int, _Constraint, np.ndarray | None]] = []
+            rank = 0
+            for agent, constraint in splits:
+                mine = (*node.constraints[agent], constraint)
+                cat = _avoidance(node.paths, agent, graph.size, disappear)
+                path, used = _low_level(agent, mine, graph, dist, starts, goals, cat, disappear,
+                                        max_expansions)  # fmt: skip
+                expanded += abs(used)
+                found = path if path.shape[0] else None
+                if found is None or found.shape[0] > node.paths[agent].shape[0]:
+                    rank += 1
+                children.append((agent, constraint, found))
+            if rank > best_rank:
+                best, best_rank = children, rank
+            if rank == 2:
+                break
+        assert best is not None
+        for agent, constraint, path in best:
+            if path is None:
                 continue  # no path under these constraints: prune the child
+            mine = (*node.constraints[agent], constraint)
             child_paths = list(node.paths)
             child_paths[agent] = path
             constraints = (*node.constraints[:agent], mine, *node.constraints[agent + 1 :])

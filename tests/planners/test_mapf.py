@@ -242,7 +242,8 @@ def movingai(name: str, scen: str, k: int) -> MapfProblem:
     return MapfProblem(blocked, starts, goals)
 
 
-AGENTS = {"lacam": 100, "pibt": 100, "prioritized": 40, "cbs": 8}
+# cbs: 8 agents already take seconds on the maze (its constraint tree grows exponentially)
+AGENTS = {"lacam": 100, "pibt": 100, "prioritized": 40, "cbs": 6}
 MAPS = ["random-32-32-10", "room-32-32-4", "maze-32-32-4"]
 
 
