@@ -227,12 +227,12 @@ def plan(
             if rank == 2:
                 break
         assert best is not None
-        for agent, constraint, path in best:
-            if path is None:
+        for agent, constraint, replanned in best:
+            if replanned is None:
                 continue  # no path under these constraints: prune the child
             mine = (*node.constraints[agent], constraint)
             child_paths = list(node.paths)
-            child_paths[agent] = path
+            child_paths[agent] = replanned
             constraints = (*node.constraints[:agent], mine, *node.constraints[agent + 1 :])
             child = make(constraints, child_paths)
             nodes += 1
