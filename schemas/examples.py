@@ -157,6 +157,50 @@ PLAN_REQUEST_EXAMPLES: dict[str, dict[str, Any]] = {
     },
 }
 
+# POST /v1/plan with the fleet members: a via point, a goal in a wall snapped within the
+# tolerance, a goal yaw, and both path outputs.
+PLAN_REQUEST_EXAMPLES["grid_route_astar"] = {
+    "summary": "Grid · via point, goal tolerance, goal yaw, nav_path and vda5050",
+    "description": "The goal [4.5, 2.5] is in a wall; goal_tolerance 1 m replaces it by the "
+    "nearest reachable free point (goal_reached false, goal_distance 0.5). poses carry the yaw "
+    "of each segment, the last one the goal's; nav_path has a pose every pose_spacing metres.",
+    "value": {
+        "map": _TINY_ROWS,
+        "start": [0.5, 0.5],
+        "waypoints": [[0.5, 2.5]],
+        "goal": [4.5, 2.5, 1.5708],
+        "goal_tolerance": 1.0,
+        "algorithm": "astar",
+        "output": ["nav_path", "vda5050"],
+        "pose_spacing": 0.5,
+        "frame_id": "map",
+    },
+}
+
+# POST /v1/matrix: exact lengths between many points.
+MATRIX_REQUEST_EXAMPLES: dict[str, dict[str, Any]] = {
+    "matrix_grid": {
+        "summary": "Cost matrix · grid, 2 sources x 3 targets",
+        "description": "8-connected lattice optima with the exact ends; null where no path.",
+        "value": {
+            "map": _TINY_ROWS,
+            "sources": [[0.5, 2.5], [0.5, 0.5]],
+            "targets": [[4.5, 0.5], [3.5, 2.5], [2.5, 0.5]],
+        },
+    },
+    "matrix_polygons": {
+        "summary": "Cost matrix · polygon map with a robot radius",
+        "description": "Visibility-graph lengths among the obstacles grown by the radius.",
+        "value": {
+            "map": _FACTORY,
+            "sources": [[5, 35], [45, 35]],
+            "targets": [[45, 5], [30, 10]],
+            "robot_radius": 0.5,
+        },
+    },
+}
+
+
 # POST /v1/mapf (and POST /v1/jobs): many robots on one grid, conflict-free.
 _MAPF_GRID = {
     "kind": "grid",

@@ -131,6 +131,7 @@ _BODY_EXAMPLES = {
     "planMapf": (examples.MAPF_REQUEST_EXAMPLES,),
     "createJob": (examples.PLAN_REQUEST_EXAMPLES, _BY_ID, examples.MAPF_REQUEST_EXAMPLES),
     "registerMap": (examples.MAP_EXAMPLES,),
+    "costMatrix": (examples.MATRIX_REQUEST_EXAMPLES,),
 }
 
 

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from httpx import Client
 
+from schemas.examples import MATRIX_REQUEST_EXAMPLES
 from tests.service.maps import GRID_ROWS, POLYGON_MAP
 
 PROBLEM = "application/problem+json"
@@ -119,3 +120,22 @@ def test_a_registered_map_gives_the_inline_answer(api: Client, kind: str) -> Non
     registered = matrix(api, {"map": {"id": created.json()["id"]}, **body})
     assert inline.status_code == 200 and registered.status_code == 200, registered.text
     assert registered.json()["lengths"] == inline.json()["lengths"]
+
+
+def test_the_documented_examples_validate_and_are_answered(api: Client) -> None:
+    import jsonschema
+
+    spec = api.get("/openapi.json").json()
+    (op,) = [o for p in spec["paths"].values() for o in p.values()
+             if isinstance(o, dict) and o.get("operationId") == "costMatrix"]  # fmt: skip
+    body = op["requestBody"]["content"]["application/json"]
+    check = jsonschema.Draft202012Validator({**body["schema"], "components": spec["components"]})
+    assert {k: e["value"] for k, e in body["examples"].items()} == {
+        k: e["value"] for k, e in MATRIX_REQUEST_EXAMPLES.items()
+    }
+    for name, example in MATRIX_REQUEST_EXAMPLES.items():
+        assert not list(check.iter_errors(example["value"])), name
+        r = matrix(api, example["value"])
+        assert r.status_code == 200, (name, r.text)
+        assert all(v is not None for row in r.json()["lengths"] for v in row), name
+    assert not check.is_valid({**MATRIX_REQUEST_EXAMPLES["matrix_grid"]["value"], "sources": []})
