@@ -189,3 +189,24 @@ def test_polygon_matrix_separated_domain_and_bad_points() -> None:
     assert math.isinf(result.lengths[0, 1])
     bad = cost_matrix(env, np.array([[1.0, 1.0]]), np.array([[5.0, 5.0]]))
     assert bad.status is Status.GOAL_OCCUPIED and bad.where == "targets.0"
+
+
+@pytest.mark.slow
+def test_grid_matrix_equals_astar_on_every_pair_of_bigger_maps() -> None:
+    rng = np.random.default_rng(2026)
+    for density in (0.1, 0.25, 0.35):
+        blocked = rng.random((150, 120)) < density
+        env = GridEnv(blocked, 0.1, (3.0, 4.0))
+        free = np.argwhere(~blocked)
+        cells = free[rng.choice(len(free), 30, replace=False)]
+        pts = env.cell_centers(cells) + rng.uniform(-0.049, 0.049, (30, 2))
+        sources, targets = pts[:15], pts[15:]
+        result = cost_matrix(env, sources, targets)
+        for i, a in enumerate(sources):
+            for j, b in enumerate(targets):
+                plan = run("astar", Problem(env, tuple(a), tuple(b)), seed=0)
+                want = _lattice_length(env, plan, a, b)
+                if math.isinf(want):
+                    assert math.isinf(result.lengths[i, j])
+                else:
+                    assert result.lengths[i, j] == pytest.approx(want, abs=1e-9)

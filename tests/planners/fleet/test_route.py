@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from planners import metrics
 from planners.fleet import goals
@@ -173,3 +175,26 @@ def test_outputs_default_to_the_map_resolution() -> None:
     assert result.vda5050 is None
     assert default_pose_spacing(Problem(SQUARE, (1, 1), (9, 9))) == 10 / 200
     assert default_pose_spacing(Problem(SQUARE, (1, 1), (9, 9), raster_resolution=0.3)) == 0.3
+
+
+@settings(max_examples=40, deadline=None)
+@given(st.floats(0.0, 10.0), st.floats(0.0, 10.0), st.floats(0.1, 4.0))
+def test_polygon_snap_is_free_reachable_and_nearest(gx: float, gy: float, tol: float) -> None:
+    import shapely
+
+    env = PolygonEnv.from_spec(
+        [[[3, 3], [7, 3], [7, 7], [3, 7]], [[0, 8], [10, 8], [10, 8.5], [0, 8.5]]],
+        bounds=[0, 0, 10, 10],
+    )  # the strip at y 8..8.5 cuts off the top: points above it are not reachable
+    found = goals.snap_goal(env, (1.0, 1.0), (gx, gy), tol, motion=Motion())
+    region = env.components[0][0] if env.components[0][0].distance(
+        shapely.Point(1, 1)) == 0 else env.components[0][1]  # fmt: skip
+    nearest = region.distance(shapely.Point(gx, gy))
+    if nearest > tol:
+        assert found is None
+        return
+    assert found is not None
+    point, dist = found
+    assert not env.occupied(point)
+    assert region.distance(shapely.Point(point)) <= 1e-9
+    assert dist == pytest.approx(nearest, abs=1e-5)  # the nudge off the edge is 1e-6 here
