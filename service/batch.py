@@ -3,16 +3,20 @@
 The map is resolved (``{"id": ...}``) or normalised once (an inline map gets its content digest,
 as if registered, but is not stored); every item is then a task on that map by id, so each
 worker receives and prepares the map once (``service.worker``'s cache) and every further item
-pays only its own search. Items are spread over the pool by ``workers`` coroutines pulling the
-next item; an item's failure (no path, occupied goal, timeout, a limit) is that item's problem,
-never the batch's. ``time_limit_s`` is the whole batch's deadline: an item gets the time left
-when it starts, and items the deadline overtakes are ``TIMEOUT`` without running.
+pays only its own search. Items go to the pool in chunks (``BatchChunk``: a few items planned
+one after the other in one worker, about four chunks per worker) pulled by ``workers``
+coroutines, so a batch pays a few round trips instead of one per item. An item's failure (no
+path, occupied goal, timeout, a limit) is that item's problem, never the batch's.
+``time_limit_s`` is the whole batch's deadline: an item gets the time left when it starts, and
+items the deadline overtakes are ``TIMEOUT`` without running.
 """
 
 from __future__ import annotations
 
 import asyncio
+import math
 import time
+import uuid
 from collections.abc import Awaitable, Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
@@ -24,8 +28,10 @@ from service.errors import ProblemError, from_invalid_input, from_status
 from service.maps import RegisteredMap, record_of, resolve_map
 from service.planning import OFF_LOOP_MAP_SIZE, describe_status, run_now
 from service.settings import Settings
+from service.worker import BatchChunk, ChunkResult, Task
 
 ProgressSink = Callable[[Progress], None]
+MAX_CHUNK = 16  # items per pool task
 
 
 @dataclass
@@ -100,23 +106,25 @@ async def run_batch(
     registered = await batch_map(app_state, batch)
     deadline = started + (batch.time_limit_s or time_cap_s)
     results: list[dict[str, Any] | None] = [None] * len(batch.items)
-    queue = iter(enumerate(batch.items))
+    workers = max(1, min(int(settings.workers), len(batch.items)))
+    size = chunk_size(len(batch.items), workers)
+    chunks = iter([(i, batch.items[i : i + size]) for i in range(0, len(batch.items), size)])
     done = 0
 
     async def work() -> None:
         nonlocal done
-        for index, item in queue:  # one shared iterator: each coroutine takes the next item
+        for first, items in chunks:  # one shared iterator: each coroutine takes the next chunk
             if control.stopped:
-                results[index] = _failure(item.id, _cancelled(), instance)
+                outcomes = [_failure(item.id, _cancelled(), instance) for item in items]
             else:
-                results[index] = await _run_item(
-                    app_state, batch, item, registered, deadline, time_cap_s, instance, control
+                outcomes = await _run_chunk(
+                    app_state, batch, items, registered, deadline, time_cap_s, instance, control
                 )
-            done += 1
+            results[first : first + len(items)] = outcomes
+            done += len(items)
             if on_progress is not None:
                 on_progress(Progress(done, None, (time.monotonic() - started) * 1000.0))
 
-    workers = max(1, min(int(settings.workers), len(batch.items)))
     await asyncio.gather(*(work() for _ in range(workers)))
     items = [r for r in results if r is not None]
     solved = sum(1 for r in items if r["status"] == Status.SOLVED.value)
@@ -144,41 +152,75 @@ def check_batch(batch: BatchRequestBase, settings: Settings, *, time_cap_s: floa
         )
 
 
-async def _run_item(
+def chunk_size(items: int, workers: int) -> int:
+    """Items per pool task: about four tasks per worker (few round trips, and still enough
+    tasks that the workers finish together), at most ``MAX_CHUNK``."""
+    return max(1, min(MAX_CHUNK, math.ceil(items / (4 * workers))))
+
+
+async def _run_chunk(
     app_state: Any,
     batch: BatchRequestBase,
-    item: Any,
+    items: list[Any],
     registered: RegisteredMap,
     deadline: float,
     time_cap_s: float,
     instance: str,
     control: BatchControl,
-) -> dict[str, Any]:
+) -> list[dict[str, Any]]:
+    """Plan ``items`` as one pool task; every item ends as its own result or problem."""
+    outcomes: list[dict[str, Any] | None] = [None] * len(items)
     remaining = deadline - time.monotonic()
     if remaining <= 0.001:
         detail = "The batch's time limit ran out before this item started."
-        return _failure(item.id, from_status(Status.TIMEOUT, detail), instance)
-    request = plan_request(batch, item)
-    try:
-        task = to_task(request, app_state.settings, time_cap_s=time_cap_s, registered=registered)
-        task = replace(task, time_limit_s=min(task.time_limit_s, remaining))
-        control.running.add(task.task_id)
+        return [_failure(item.id, from_status(Status.TIMEOUT, detail), instance) for item in items]
+    requests = [plan_request(batch, item) for item in items]
+    tasks: list[tuple[int, Task]] = []
+    for k, (item, request) in enumerate(zip(items, requests, strict=True)):
         try:
-            result = await run_now(app_state, task)
+            task = to_task(
+                request, app_state.settings, time_cap_s=time_cap_s, registered=registered
+            )
+        except ProblemError as exc:  # a limit of this item (its waypoints, ...)
+            outcomes[k] = _failure(item.id, exc, instance)
+            continue
+        except InvalidInput as exc:
+            outcomes[k] = _failure(item.id, from_invalid_input(exc), instance)
+            continue
+        tasks.append((k, replace(task, time_limit_s=min(task.time_limit_s, remaining))))
+    if tasks:
+        chunk = BatchChunk(uuid.uuid4().hex, tuple(t for _, t in tasks), remaining)
+        control.running.add(chunk.task_id)
+        try:
+            answer: Any = await run_now(app_state, chunk)
+        except ProblemError as exc:  # the hard cap, or the worker died: every item's problem
+            answer = exc
         finally:
-            control.running.discard(task.task_id)
-    except ProblemError as exc:
-        return _failure(item.id, exc, instance)
-    except InvalidInput as exc:
-        return _failure(item.id, from_invalid_input(exc), instance)
-    if not isinstance(result, PlanResult):
-        raise TypeError("a batch item answered a MAPF result")
-    wire = result_to_wire(result, include_field=request.include_field)
-    if result.status is Status.SOLVED and result.path is not None:
-        return {"id": item.id, **wire}
-    detail = result.message or describe_status(result.status, request)
-    problem = from_status(result.status, detail, extra=failure_members(wire))
-    return _failure(item.id, problem, instance, status=result.status.value)
+            control.running.discard(chunk.task_id)
+        for (k, _), got in zip(tasks, _outcomes(answer, len(tasks)), strict=True):
+            outcomes[k] = _item_outcome(items[k].id, requests[k], got, instance)
+    return [o for o in outcomes if o is not None]
+
+
+def _outcomes(answer: Any, n: int) -> list[Any]:
+    if isinstance(answer, ChunkResult):
+        return list(answer.outcomes)
+    return [answer] * n
+
+
+def _item_outcome(item_id: str, request: Any, got: Any, instance: str) -> dict[str, Any]:
+    if isinstance(got, ProblemError):
+        return _failure(item_id, got, instance)
+    if isinstance(got, InvalidInput):
+        return _failure(item_id, from_invalid_input(got), instance)
+    if not isinstance(got, PlanResult):
+        raise TypeError(f"a batch item answered {type(got).__name__}")
+    wire = result_to_wire(got, include_field=request.include_field)
+    if got.status is Status.SOLVED and got.path is not None:
+        return {"id": item_id, **wire}
+    detail = got.message or describe_status(got.status, request)
+    problem = from_status(got.status, detail, extra=failure_members(wire))
+    return _failure(item_id, problem, instance, status=got.status.value)
 
 
 def _cancelled() -> ProblemError:

@@ -39,7 +39,15 @@ from planners.grid import GridEnv
 from planners.mapf import runner as mapf_runner
 from planners.mapf.instance import MapfProblem, MapfResult
 from planners.polygons import PolygonEnv
-from planners.problem import Budget, Motion, PlanResult, Prepared, Problem, Progress
+from planners.problem import (
+    Budget,
+    InvalidInput,
+    Motion,
+    PlanResult,
+    Prepared,
+    Problem,
+    Progress,
+)
 from planners.runner import warm_up
 
 PROGRESS_INTERVAL_S = 0.05  # at most ~20 progress messages (batches) per second per task
@@ -111,8 +119,27 @@ class MatrixTask:
     progress: bool = False
 
 
-AnyTask = Task | MapfTask | MatrixTask
-AnyResult = PlanResult | MapfResult | MatrixResult
+@dataclass(frozen=True)
+class BatchChunk:
+    """Several plan tasks of one batch, planned one after the other in one worker: one round
+    trip (and one scheduling wake-up) for all of them instead of one each."""
+
+    task_id: str
+    items: tuple[Task, ...]
+    time_limit_s: float  # the batch's time left; each item gets what is left when it starts
+    slot: int = -1
+    progress: bool = False
+
+
+@dataclass
+class ChunkResult:
+    """Per item of a ``BatchChunk``: its result, or the ``InvalidInput`` it raised."""
+
+    outcomes: list[PlanResult | InvalidInput]
+
+
+AnyTask = Task | MapfTask | MatrixTask | BatchChunk
+AnyResult = PlanResult | MapfResult | MatrixResult | ChunkResult
 
 
 @dataclass
@@ -300,6 +327,14 @@ def plan_task(task: AnyTask, budget: Budget) -> AnyResult:
             problem.env, task.sources, task.targets, robot_radius=problem.robot_radius,
             motion=problem.motion, budget=budget, prepared=problem.prepared,
         )  # fmt: skip
+    if isinstance(task, BatchChunk):
+        outcomes: list[PlanResult | InvalidInput] = []
+        for item in task.items:  # each with the chunk's time left and its stop flag
+            try:
+                outcomes.append(plan_task(item, budget.remainder()))  # type: ignore[arg-type]
+            except InvalidInput as exc:
+                outcomes.append(exc)
+        return ChunkResult(outcomes)
     return plan_route(
         task.algorithm,
         bind(task.problem),

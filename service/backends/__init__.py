@@ -7,7 +7,8 @@ from collections.abc import Awaitable, Callable
 from dataclasses import replace
 from typing import TypeVar
 
-from service.worker import AnyTask, MapMissing, MatrixTask, RegisteredProblem, Task
+from planners.problem import Problem
+from service.worker import AnyTask, BatchChunk, MapMissing, MatrixTask, RegisteredProblem, Task
 
 T = TypeVar("T")
 
@@ -16,12 +17,24 @@ async def with_map_on_miss(run_once: Callable[[AnyTask], Awaitable[T]], task: An
     """Run ``task``; one on a registered map goes without the map first, and once more with it
     when the worker that took it answers ``MapMissing`` (``service.worker``): a map crosses to
     each worker once, not once per plan."""
-    if not isinstance(task, Task | MatrixTask):
-        return await run_once(task)
-    problem = task.problem
-    if not isinstance(problem, RegisteredProblem) or problem.source is None:
+    if isinstance(task, BatchChunk):
+        if not any(_carries_map(item) for item in task.items):
+            return await run_once(task)
+        items = tuple(replace(i, problem=_light(i.problem)) for i in task.items)
+        light: AnyTask = replace(task, items=items)
+    elif isinstance(task, Task | MatrixTask) and _carries_map(task):
+        light = replace(task, problem=_light(task.problem))
+    else:
         return await run_once(task)
     try:
-        return await run_once(replace(task, problem=problem.without_source()))
+        return await run_once(light)
     except MapMissing:
         return await run_once(task)
+
+
+def _carries_map(task: Task | MatrixTask) -> bool:
+    return isinstance(task.problem, RegisteredProblem) and task.problem.source is not None
+
+
+def _light(problem: Problem | RegisteredProblem) -> Problem | RegisteredProblem:
+    return problem.without_source() if isinstance(problem, RegisteredProblem) else problem

@@ -145,3 +145,30 @@ def test_routes_and_plain_plans_share_a_cache_without_mixing_radii() -> None:
         assert np.array_equal(cached.path, fresh.path)
         lengths[radius, bool(route.waypoints)] = fresh.length
     assert lengths[1.0, False] > lengths[0.0, False]  # the radius changes the answer
+
+
+def test_a_chunk_plans_its_items_in_one_worker_trip_and_keeps_their_failures() -> None:
+    from planners.problem import InvalidInput as Invalid
+    from planners.problem import Status
+    from service.worker import BatchChunk, ChunkResult
+
+    async def scenario() -> Any:
+        backend = LocalBackend(1, warm=False)
+        await backend.start()
+        try:
+            ok = Task("a", "astar", problem(source=SOURCE), {}, 1, 10.0)
+            occupied = Task(
+                "b", "astar", RegisteredProblem("m1", (0.5, 0.5), (8.5, 6.5), source=SOURCE),
+                {}, 1, 10.0,
+            )  # fmt: skip
+            bad = Task("c", "no_such_planner", problem(source=SOURCE), {}, 1, 10.0)
+            return await backend.run(BatchChunk("chunk", (ok, occupied, bad), 10.0))
+        finally:
+            await backend.close()
+
+    answer = asyncio.run(scenario())
+    assert isinstance(answer, ChunkResult) and len(answer.outcomes) == 3
+    first, second, third = answer.outcomes
+    assert first.status is Status.SOLVED  # type: ignore[union-attr]
+    assert second.status is Status.GOAL_OCCUPIED  # type: ignore[union-attr]
+    assert isinstance(third, Invalid) and third.code == "INVALID_PLANNER"
