@@ -4,7 +4,9 @@
 array handed in through ``initargs`` and warms numba (``planners.runner.warm_up``) so that no
 request pays for compilation. ``execute`` builds the task's ``Budget`` (cooperative deadline, the
 stop flag of the task's slot, a progress callback that sends every iteration's report in
-batches) and calls ``planners.runner.run``.
+batches) and runs the task through ``plan_task``: a plan through ``planners.fleet.route``
+(the runner plus via points, goal tolerance and poses), a MAPF problem through its runner, a
+cost-matrix block through ``planners.fleet.matrix``.
 
 Registered maps (``POST /v1/maps``): a task on one carries a ``RegisteredProblem`` (the map's
 id, not the map). The worker keeps the map's environment and everything derived from it

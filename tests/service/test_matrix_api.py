@@ -98,6 +98,10 @@ def test_bad_points_and_limits_are_problems(api: Client) -> None:
     assert r.json()["code"] == "MAP_NOT_FOUND"
     r = api.post("/v1/matrix", content="{", headers={"content-type": "application/json"})
     assert r.status_code == 422 and r.headers["content-type"] == PROBLEM
+    huge = {"map": POLYGON_MAP, "sources": [[1, 1]], "targets": [[9, 9]], "robot_radius": 6.0}
+    r = matrix(api, huge)  # raised in the worker (InvalidInput): still a problem, never a 500
+    assert r.status_code == 422 and r.json()["code"] == "VALIDATION_ERROR", r.text
+    assert r.json()["errors"][0]["field"] == "robot_radius"
 
 
 def test_motion_and_robot_radius(api: Client) -> None:
