@@ -22,6 +22,7 @@ import hashlib
 import json
 import logging
 import math
+import socket
 import time
 import uuid
 from collections import deque
@@ -63,6 +64,7 @@ from service.worker import MapfTask
 
 log = logging.getLogger(__name__)
 
+PUBLISH_INTERVAL_S = 0.2  # replicas: a running job's progress reaches the others this often
 MAX_WORKER_DEATHS = 2  # a job whose worker died this many times fails with WORKER_LOST
 # a job running while the service was killed this many times fails with INTERRUPTED (a job
 # that takes the whole service down must not do so forever); a restart is not a worker death
@@ -152,34 +154,53 @@ class JobManager:
         self._sweeper: asyncio.Task[None] | None = None
         self._mean_run_s = 1.0  # running mean of job run times, for Retry-After
         self._closing = False
+        # Replicas (a store shared by several API processes): lease renewal and adoption of
+        # dead replicas' jobs, the notification listener, SSE subscribers of other replicas'
+        # jobs, and when each running job last published its progress.
+        self._replica_tasks: list[asyncio.Task[None]] = []
+        self._remote: dict[str, list[asyncio.Queue[JobEvent]]] = {}
+        self._published: dict[str, float] = {}
+        self._background: set[asyncio.Future[Any]] = set()
 
     # -- lifecycle ------------------------------------------------------------------------
 
     async def start(self) -> None:
         """Re-queue what a previous process left queued or running, start the TTL sweeper."""
         for record in await self.store.recover():
-            live = _Live(record)
-            self._live[record.id] = live
-            if record.cancel_requested:
-                await self._finish(live, JobState.CANCELLED, error=self._cancelled(record.id))
-            elif record.worker_deaths >= MAX_WORKER_DEATHS:
-                await self._finish(live, JobState.FAILED, error=self._worker_lost(record.id))
-            elif record.restarts >= MAX_RESTARTS:
-                detail = f"The service stopped {record.restarts} times while this job ran."
-                problem = self.codec.problem(record.id, "INTERRUPTED", detail)
-                await self._finish(live, JobState.FAILED, error=problem)
-            else:
-                self._pending.append(record.id)
+            await self._requeue_recovered(record)
         if self._pending:
             log.info("recovered %d unfinished jobs", len(self._pending))
         self._pump()
         self._sweeper = asyncio.create_task(self._sweep(), name="job-ttl-sweeper")
+        if self.store.replicated:
+            self._replica_tasks = [
+                asyncio.create_task(self._leases(), name="job-leases"),
+                asyncio.create_task(self.store.listen(self._on_notify), name="job-notify"),
+            ]
+
+    async def _requeue_recovered(self, record: JobRecord) -> None:
+        """A job an earlier run (or a dead replica) left unfinished: queue it again, unless it
+        was cancelled meanwhile or has used up its worker deaths or restarts."""
+        live = _Live(record)
+        self._live[record.id] = live
+        if record.cancel_requested:
+            await self._finish(live, JobState.CANCELLED, error=self._cancelled(record.id))
+        elif record.worker_deaths >= MAX_WORKER_DEATHS:
+            await self._finish(live, JobState.FAILED, error=self._worker_lost(record.id))
+        elif record.restarts >= MAX_RESTARTS:
+            detail = f"The service stopped {record.restarts} times while this job ran."
+            problem = self.codec.problem(record.id, "INTERRUPTED", detail)
+            await self._finish(live, JobState.FAILED, error=problem)
+        else:
+            self._pending.append(record.id)
 
     async def close(self) -> None:
         """Stop dispatching; jobs still running are stored back as queued (re-run on start)."""
         self._closing = True
         if self._sweeper is not None:
             self._sweeper.cancel()
+        for replica_task in self._replica_tasks:
+            replica_task.cancel()
         running = list(self._running.items())
         for _, job_task in running:
             job_task.cancel()
@@ -430,6 +451,21 @@ class JobManager:
 
     # -- progress and events --------------------------------------------------------------
 
+    def _publish_progress(self, live: _Live) -> None:
+        """Other replicas see a running job's progress (at most every PUBLISH_INTERVAL_S)."""
+        now = time.monotonic()
+        job_id = live.record.id
+        if now - self._published.get(job_id, -PUBLISH_INTERVAL_S) < PUBLISH_INTERVAL_S:
+            return
+        self._published[job_id] = now
+        progress = dict(live.record.progress or {})
+        self._in_background(self.store.publish_progress(job_id, progress))
+
+    def _in_background(self, work: Any) -> None:
+        future = asyncio.ensure_future(work)
+        self._background.add(future)
+        future.add_done_callback(self._background.discard)
+
     def _on_progress(self, live: _Live, progress: Progress) -> None:
         if live.record.cancel_requested:  # a cancel that raced the submission: say it again
             self._stop(live)
@@ -444,6 +480,8 @@ class JobManager:
         event = JobEvent("progress", progress=live.record.progress)
         for queue in live.subscribers:
             queue.put_nowait(event)
+        if self.store.replicated:
+            self._publish_progress(live)
 
     def _publish_state(self, live: _Live) -> None:
         event = JobEvent("state", job=dataclasses.replace(live.record))
@@ -466,6 +504,73 @@ class JobManager:
         live = self._live.get(job_id)
         if live is not None and queue in live.subscribers:
             live.subscribers.remove(queue)
+        remote = self._remote.get(job_id)
+        if remote is not None and queue in remote:
+            remote.remove(queue)
+            if not remote:
+                del self._remote[job_id]
+
+    async def subscribe_remote(
+        self, job_id: str
+    ) -> tuple[JobRecord, asyncio.Queue[JobEvent]] | None:
+        """``subscribe`` for an unfinished job another replica runs: its events arrive as
+        the store's notifications. None without replicas, or if the job is finished."""
+        if not self.store.replicated:
+            return None
+        queue: asyncio.Queue[JobEvent] = asyncio.Queue()
+        self._remote.setdefault(job_id, []).append(queue)  # before the read: miss nothing
+        record = await self.store.get(job_id)
+        if record is None or record.state.terminal or job_id in self._live:
+            self.unsubscribe(job_id, queue)
+            return None
+        return record, queue
+
+    # -- replicas ---------------------------------------------------------------------------
+
+    def _on_notify(self, note: dict[str, Any]) -> None:
+        """Another replica (or this one) changed a job: cancel it here if it runs here, and
+        pass the change to this replica's SSE subscribers of that job."""
+        job_id = str(note.get("id"))
+        kind = note.get("kind")
+        live = self._live.get(job_id)
+        if kind == "cancel" and live is not None and not live.record.cancel_requested:
+            self._in_background(self.cancel(job_id))
+        queues = self._remote.get(job_id)
+        if not queues or live is not None:
+            return
+        if kind == "progress" and isinstance(note.get("progress"), dict):
+            for queue in queues:
+                queue.put_nowait(JobEvent("progress", progress=note["progress"]))
+        elif kind == "state":
+            self._in_background(self._relay_state(job_id))
+
+    async def _relay_state(self, job_id: str) -> None:
+        record = await self.store.get(job_id)
+        for queue in self._remote.get(job_id, []):
+            queue.put_nowait(JobEvent("state", job=record))
+
+    async def _leases(self) -> None:
+        """Renew this replica's leases, honour cancels it may have missed, and adopt the jobs
+        of replicas whose leases ran out (their jobs are queued here and run again)."""
+        interval = max(0.2, float(getattr(self.store, "lease_s", 15.0)) / 3)
+        while True:
+            await asyncio.sleep(interval)
+            try:
+                for job_id in await self.store.renew():
+                    live = self._live.get(job_id)
+                    if live is not None and not live.record.cancel_requested:
+                        await self.cancel(job_id)
+                adopted = await self.store.adopt()
+            except Exception:  # the database is away: try again next round
+                log.exception("renewing job leases failed")
+                continue
+            for record in adopted:
+                if record.id in self._live:
+                    continue
+                log.warning("adopted job %s from a replica whose lease ran out", record.id)
+                await self._requeue_recovered(record)
+            if adopted:
+                self._pump()
 
     # -- finishing ------------------------------------------------------------------------
 
@@ -519,10 +624,11 @@ class JobManager:
         return Page(fresh, page.next_cursor)
 
     async def cancel(self, job_id: str) -> JobRecord | None:
-        """Best-effort, idempotent: queued → cancelled now; running → the stop flag is set."""
+        """Best-effort, idempotent: queued → cancelled now; running → the stop flag is set.
+        A job another replica runs is flagged in the store and that replica told."""
         live = self._live.get(job_id)
         if live is None:
-            return await self.store.get(job_id)
+            return await self.store.request_cancel(job_id)
         record = live.record
         if record.cancel_requested:
             return record
@@ -550,6 +656,8 @@ class JobManager:
             live.record.state = JobState.CANCELLED
             self._publish_state(live)
             live.subscribers.clear()
+        elif self.store.replicated:  # another replica may run it: stop its planner first
+            await self.store.request_cancel(job_id)
         deleted = await self.store.delete(job_id)
         return deleted or live is not None
 
@@ -694,7 +802,8 @@ def open_store(settings: Settings) -> JobStore:
             raise ValueError("PLANNER_STORE=postgres needs PLANNER_POSTGRES_URL")
         from service.store.postgres import PostgresJobStore  # psycopg only when used
 
-        return PostgresJobStore(settings.postgres_url)
+        replica = settings.replica_id or f"{socket.gethostname()}:{settings.port}"
+        return PostgresJobStore(settings.postgres_url, replica=replica, lease_s=settings.lease_s)
     return SqliteJobStore(settings.db)
 
 

@@ -100,6 +100,19 @@ class Settings(BaseSettings):
         default=None,
         description="libpq URL of the PostgreSQL job store (PLANNER_STORE=postgres).",
     )
+    replica_id: str | None = Field(
+        default=None,
+        max_length=200,
+        description="This API replica's name in a shared store (owner of its jobs); unset: "
+        "host name and port. A restarted replica with the same name takes its jobs back.",
+    )
+    lease_s: float = Field(
+        default=15.0,
+        gt=0,
+        le=3600,
+        description="Replicas: a replica's jobs are taken over by another this long after it "
+        "stopped renewing (every third of it).",
+    )
 
     # -- fleet maps and batches (issue 11) ---------------------------------------------------
     map_cache_bytes: int = Field(

@@ -244,7 +244,7 @@ async def job_events(
     """Events: ``state`` (the job, on every change; the current one first), ``progress``
     (iteration, best length so far, elapsed ms; one per iteration), then ``result`` and/or
     ``error``; then the stream closes."""
-    subscription = manager.subscribe(job_id)
+    subscription = manager.subscribe(job_id) or await manager.subscribe_remote(job_id)
     if subscription is None:  # already finished (or gone): tell the end and close
         record = await manager.get(job_id)
         if record is not None:

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
@@ -110,7 +111,14 @@ class MapLimitReached(Exception):
 
 
 class JobStore(ABC):
-    """Async interface; implementations must not block the event loop for long."""
+    """Async interface; implementations must not block the event loop for long.
+
+    A store shared by several API replicas sets ``replicated`` and implements the replica
+    methods at the end (leases, adoption of a dead replica's jobs, cross-replica cancel and
+    notifications); the defaults are those of a store only one process uses.
+    """
+
+    replicated: bool = False
 
     @abstractmethod
     async def open(self) -> None: ...
@@ -159,3 +167,26 @@ class JobStore(ABC):
     @abstractmethod
     async def purge_expired(self, now: float) -> int:
         """Delete finished jobs whose ``expires_at`` has passed; returns how many."""
+
+    # -- replicas (a store shared by several API processes) -------------------------------
+
+    async def renew(self) -> list[str]:
+        """Extend this replica's leases; ids of its jobs another replica asked to cancel."""
+        return []
+
+    async def adopt(self) -> list[JobRecord]:
+        """Claim the unfinished jobs of replicas whose lease ran out (queued again)."""
+        return []
+
+    async def request_cancel(self, job_id: str) -> JobRecord | None:
+        """Ask the replica that owns an unfinished job to cancel it."""
+        return await self.get(job_id)
+
+    async def publish_progress(self, job_id: str, progress: dict[str, Any]) -> None:
+        """Make a running job's progress visible to the other replicas."""
+        return None
+
+    async def listen(self, deliver: Callable[[dict[str, Any]], None]) -> None:
+        """Deliver the other replicas' notifications (``{"id", "kind", ...}``) until
+        cancelled; a store without replicas has none."""
+        return None

@@ -10,8 +10,12 @@ event loop never blocks on the database.
 
 from __future__ import annotations
 
+import asyncio
+import contextlib
+import json
+import logging
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import psycopg
@@ -71,7 +75,15 @@ MIGRATIONS: Sequence[str] = (
     """,
     # issue 12: a service restart is counted apart from a worker death
     "ALTER TABLE jobs ADD COLUMN restarts INTEGER NOT NULL DEFAULT 0",
+    # issue 16: the replica running (or holding queued) a job, under a renewed lease
+    """
+    ALTER TABLE jobs ADD COLUMN owner TEXT;
+    ALTER TABLE jobs ADD COLUMN lease_until DOUBLE PRECISION;
+    CREATE INDEX jobs_leases ON jobs (lease_until) WHERE state IN ('queued', 'running');
+    """,
 )
+CHANNEL = "planner_jobs"  # pg_notify channel: {"id", "kind": state|progress|cancel, ...}
+log = logging.getLogger("service.store.postgres")
 _MAP_COLUMNS = "seq, id, kind, summary, body, bytes, created_at"
 _MAP_LOCK = 0x6D617073  # advisory lock id ("maps"): registration count and delete checks
 _MIGRATION_LOCK = 0x706C616E  # advisory lock id ("plan")
@@ -124,8 +136,27 @@ def _map_record(row: TupleRow) -> MapRecord:
 
 
 class PostgresJobStore(JobStore, MapStore):
-    def __init__(self, url: str, *, min_size: int = 1, max_size: int = 4) -> None:
+    """Replicas: every unfinished job has an ``owner`` (the replica that queued or runs it) and
+    a ``lease_until`` the owner renews (``renew``); ``recover`` claims the jobs whose lease ran
+    out (a dead replica's) with ``FOR UPDATE SKIP LOCKED``, so each is taken by one replica.
+    Writes of a job are fenced by ownership (``update`` of a job another replica took over
+    answers False), so a job is never completed twice. Every write of a job and every progress
+    report is announced with ``pg_notify`` in the same transaction; ``listen`` delivers them."""
+
+    replicated = True
+
+    def __init__(
+        self,
+        url: str,
+        *,
+        replica: str = "replica",
+        lease_s: float = 15.0,
+        min_size: int = 1,
+        max_size: int = 4,
+    ) -> None:
         self.url = url
+        self.replica = replica
+        self.lease_s = lease_s
         self._pool: AsyncConnectionPool | None = None
         self._sizes = (min_size, max_size)
 
@@ -201,6 +232,8 @@ class PostgresJobStore(JobStore, MapStore):
             _json(job.progress),
             _json(job.result),
             _json(job.error),
+            self.replica,
+            now + self.lease_s,
         )
         async with self.pool.connection() as conn, conn.transaction():
             if job.idempotency_key is not None:  # an expired holder gives its key up
@@ -210,8 +243,8 @@ class PostgresJobStore(JobStore, MapStore):
                 )
             # ON CONFLICT on the key only: an id collision still raises (never drop a job).
             cur = await conn.execute(
-                f"INSERT INTO jobs ({_COLUMNS.removeprefix('seq, ')}) VALUES "
-                "(%s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s) "
+                f"INSERT INTO jobs ({_COLUMNS.removeprefix('seq, ')}, owner, lease_until) VALUES "
+                "(%s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s) "
                 "ON CONFLICT (idempotency_key) DO NOTHING RETURNING seq",
                 values,
             )
@@ -245,11 +278,15 @@ class PostgresJobStore(JobStore, MapStore):
         return None if row is None else _record(row)
 
     async def update(self, job: JobRecord) -> bool:
-        async with self.pool.connection() as conn:
+        """Write the job if this replica still owns it (or nobody does); False if it was
+        deleted or taken over. A cancel another replica requested is never written back."""
+        async with self.pool.connection() as conn, conn.transaction():
             cur = await conn.execute(
                 "UPDATE jobs SET state = %s, started_at = %s, finished_at = %s, "
                 "expires_at = %s, attempts = %s, worker_deaths = %s, restarts = %s, "
-                "cancel_requested = %s, progress = %s, result = %s, error = %s WHERE id = %s",
+                "cancel_requested = cancel_requested OR %s, progress = %s, result = %s, "
+                "error = %s, lease_until = %s "
+                "WHERE id = %s AND (owner IS NULL OR owner = %s) RETURNING cancel_requested",
                 (
                     job.state.value,
                     job.started_at,
@@ -262,10 +299,72 @@ class PostgresJobStore(JobStore, MapStore):
                     _json(job.progress),
                     _json(job.result),
                     _json(job.error),
+                    time.time() + self.lease_s,
                     job.id,
+                    self.replica,
                 ),
             )
-            return cur.rowcount == 1
+            row = await cur.fetchone()
+            if row is None:
+                return False
+            job.cancel_requested = bool(row[0])
+            await self._notify(conn, {"id": job.id, "kind": "state", "state": job.state.value})
+            return True
+
+    async def _notify(self, conn: Any, payload: dict[str, Any]) -> None:
+        await conn.execute("SELECT pg_notify(%s, %s)", (CHANNEL, json.dumps(payload)))
+
+    # -- replicas -------------------------------------------------------------------------
+
+    async def renew(self) -> list[str]:
+        """Extend this replica's leases; the ids of its jobs with a cancel requested (a cancel
+        flag is also polled here, since a NOTIFY can be lost)."""
+        async with self.pool.connection() as conn:
+            cur = await conn.execute(
+                "UPDATE jobs SET lease_until = %s WHERE owner = %s "
+                "AND state IN ('queued', 'running') RETURNING id, cancel_requested",
+                (time.time() + self.lease_s, self.replica),
+            )
+            rows = await cur.fetchall()
+        return [str(r[0]) for r in rows if r[1]]
+
+    async def request_cancel(self, job_id: str) -> JobRecord | None:
+        """Flag an unfinished job owned elsewhere as cancelled and tell its owner."""
+        async with self.pool.connection() as conn, conn.transaction():
+            await conn.execute(
+                "UPDATE jobs SET cancel_requested = TRUE "
+                "WHERE id = %s AND state IN ('queued', 'running')",
+                (job_id,),
+            )
+            await self._notify(conn, {"id": job_id, "kind": "cancel"})
+        return await self.get(job_id)
+
+    async def publish_progress(self, job_id: str, progress: dict[str, Any]) -> None:
+        """Store a running job's latest progress and announce it (one transaction)."""
+        async with self.pool.connection() as conn, conn.transaction():
+            cur = await conn.execute(
+                "UPDATE jobs SET progress = %s WHERE id = %s AND owner = %s AND state = 'running'",
+                (Jsonb(progress), job_id, self.replica),
+            )
+            if cur.rowcount == 1:
+                await self._notify(conn, {"id": job_id, "kind": "progress", "progress": progress})
+
+    async def listen(self, deliver: Callable[[dict[str, Any]], None]) -> None:
+        """Deliver every notification on ``CHANNEL`` until cancelled; reconnects after a
+        lost connection (the lease loop's polling covers what is missed meanwhile)."""
+        while True:
+            try:
+                conn = await psycopg.AsyncConnection.connect(self.url, autocommit=True)
+                async with conn:
+                    await conn.execute(f"LISTEN {CHANNEL}")
+                    async for note in conn.notifies():
+                        with contextlib.suppress(ValueError):
+                            deliver(dict(json.loads(note.payload)))
+            except asyncio.CancelledError:
+                raise
+            except Exception:  # the database went away: try again shortly
+                log.warning("lost the job notification connection; reconnecting")
+                await asyncio.sleep(1.0)
 
     async def delete(self, job_id: str) -> bool:
         async with self.pool.connection() as conn:
@@ -295,15 +394,38 @@ class PostgresJobStore(JobStore, MapStore):
         return Page(items, str(items[-1].seq) if more and items else None)
 
     async def recover(self) -> list[JobRecord]:
+        """Claim the unfinished jobs that are this replica's from an earlier run, nobody's, or
+        a replica's whose lease ran out; running ones go back to queued with one more
+        ``restarts``. ``SKIP LOCKED``: replicas recovering at once each take different jobs."""
+        now = time.time()
         async with self.pool.connection() as conn, conn.transaction():
-            await conn.execute(
-                "UPDATE jobs SET state = 'queued', restarts = restarts + 1 WHERE state = 'running'"
-            )
             cur = await conn.execute(
-                f"SELECT {_COLUMNS} FROM jobs WHERE state = 'queued' ORDER BY seq"
+                "UPDATE jobs SET owner = %s, lease_until = %s, state = 'queued', "
+                "restarts = restarts + (CASE WHEN state = 'running' THEN 1 ELSE 0 END) "
+                "WHERE id IN (SELECT id FROM jobs WHERE state IN ('queued', 'running') "
+                "AND (owner IS NULL OR owner = %s OR lease_until < %s) "
+                "ORDER BY seq FOR UPDATE SKIP LOCKED) "
+                f"RETURNING {_COLUMNS}",
+                (self.replica, now + self.lease_s, self.replica, now),
             )
             rows = await cur.fetchall()
-        return [_record(r) for r in rows]
+        return sorted((_record(r) for r in rows), key=lambda r: r.seq)
+
+    async def adopt(self) -> list[JobRecord]:
+        """``recover`` for a running replica: only the jobs of replicas whose lease ran out."""
+        now = time.time()
+        async with self.pool.connection() as conn, conn.transaction():
+            cur = await conn.execute(
+                "UPDATE jobs SET owner = %s, lease_until = %s, state = 'queued', "
+                "restarts = restarts + (CASE WHEN state = 'running' THEN 1 ELSE 0 END) "
+                "WHERE id IN (SELECT id FROM jobs WHERE state IN ('queued', 'running') "
+                "AND owner IS DISTINCT FROM %s AND (owner IS NULL OR lease_until < %s) "
+                "ORDER BY seq FOR UPDATE SKIP LOCKED) "
+                f"RETURNING {_COLUMNS}",
+                (self.replica, now + self.lease_s, self.replica, now),
+            )
+            rows = await cur.fetchall()
+        return sorted((_record(r) for r in rows), key=lambda r: r.seq)
 
     async def purge_expired(self, now: float) -> int:
         finished = [s.value for s in sorted(TERMINAL)]

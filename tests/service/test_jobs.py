@@ -516,7 +516,7 @@ def test_killed_worker_job_is_retried_and_others_are_unaffected(
     assert api.get("/livez").status_code == 200  # the service answers throughout
     assert api.get(f"/v1/jobs/{victim['id']}").status_code == 200
     done = wait_for(api, victim["id"])
-    assert done["state"] == "succeeded" and done["attempts"] == 2, done
+    assert done["state"] == "succeeded" and done["attempts"] == 2, (done["error"], done)
     for job in bystanders:
         assert wait_for(api, job["id"])["state"] == "succeeded"
     assert api.get("/readyz").status_code == 200
