@@ -270,3 +270,24 @@ def test_lacam_solves_1000_agents_on_den312d() -> None:
     p = movingai("den312d", "random-1", 1000)
     result = run("lacam", p, {"refine_s": 0.0}, seed=0, budget=Budget(30))
     assert result.solved, result.message
+
+
+def _scenario_files() -> list[tuple[str, str]]:
+    return [
+        (p.name.removesuffix(f"-{scen}.scen"), scen)
+        for scen in ("random-1", "even-1")
+        for p in sorted(DATA.glob(f"*-{scen}.scen"))
+    ]
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("map_name", "scen"), _scenario_files())
+def test_lacam_solves_every_mapf_scenario_file(map_name: str, scen: str) -> None:
+    """All agents of every MAPF scenario file in the data (at most 1000), conflict-free (the
+    runner re-checks), each within the benchmark's 10 s (with slack for a loaded machine)."""
+    lines = (DATA / f"{map_name}-{scen}.scen").read_text().splitlines()
+    k = min(1000, sum(1 for line in lines if line.count("\t") == 8))
+    p = movingai(map_name, scen, k)
+    assert p.agents == k >= 32
+    result = run("lacam", p, {"refine_s": 0.0}, seed=0, budget=Budget(30))
+    assert result.solved, (map_name, scen, k, result.status)
