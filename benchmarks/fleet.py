@@ -4,7 +4,8 @@ Compares, on a 500 x 500 grid with 20 % random obstacles (rng 0) and 50 long sta
 in its largest component (rng 1, at least 400 cells apart), over loopback against
 ``python -m service`` with 2 workers started by this script:
 
-- inline: ``POST /v1/plan`` with the map's ``rows`` in every request;
+- inline: ``POST /v1/plan`` with the map's ``rows`` in every request (alternating pair by pair
+  with the registered requests, so that both see the same machine load);
 - registered: the map sent once (``POST /v1/maps``, gzip body), then ``POST /v1/plan`` with
   ``{"id": ...}``; the plan's cost beyond its own search is its wall time minus
   ``planning_time_ms`` (the worker's time, preparation included);
@@ -95,16 +96,13 @@ def wait_ready(client: httpx.Client, server: subprocess.Popen[bytes]) -> None:
         time.sleep(0.2)
 
 
-def plans(client: httpx.Client, bodies: list[bytes]) -> tuple[list[float], list[float]]:
-    """Sequential POST /v1/plan: (wall ms, planning_time_ms) per request."""
-    walls, searches = [], []
-    for body in bodies:
-        t0 = time.perf_counter()
-        r = client.post("/v1/plan", content=body, headers=JSON)
-        walls.append((time.perf_counter() - t0) * 1000)
-        r.raise_for_status()
-        searches.append(float(r.json()["planning_time_ms"]))
-    return walls, searches
+def plan(client: httpx.Client, body: bytes) -> tuple[float, float]:
+    """One POST /v1/plan: (wall ms, planning_time_ms)."""
+    t0 = time.perf_counter()
+    r = client.post("/v1/plan", content=body, headers=JSON)
+    wall = (time.perf_counter() - t0) * 1000
+    r.raise_for_status()
+    return wall, float(r.json()["planning_time_ms"])
 
 
 def main() -> None:
@@ -143,8 +141,11 @@ def main() -> None:
             inline_wall, inline_search, reg_wall, reg_search = [], [], [], []
             batch_wall, batch_search = [], []
             for round_ in range(args.rounds + 1):  # round 0 warms everything
-                w, s = plans(client, inline)
-                w2, s2 = plans(client, by_id)
+                # inline and registered alternate pair by pair: both see the same machine load
+                pairs_ = zip(inline, by_id, strict=True)
+                timed = [(plan(client, a), plan(client, b)) for a, b in pairs_]
+                w, s = ([t[0][k] for t in timed] for k in (0, 1))
+                w2, s2 = ([t[1][k] for t in timed] for k in (0, 1))
                 t0 = time.perf_counter()
                 rb = client.post("/v1/batch", content=batch, headers=JSON)
                 wall = (time.perf_counter() - t0) * 1000
