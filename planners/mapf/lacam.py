@@ -43,6 +43,9 @@ from planners.problem import Budget, Status
 
 RESTART_RATE = 0.001  # LaCAM*: chance of re-inserting the initial node instead of a known one
 CHECK_EVERY = 16  # high-level iterations between budget checks
+# Explored configurations x agents kept at most (each entry ~16 bytes: vertex, priority, order):
+# about 200 MB, whatever the team size; past it lacam stops (refinement) or gives up (TIMEOUT).
+MEMORY_ENTRIES = 12_000_000
 
 
 @dataclass(frozen=True)
@@ -143,6 +146,7 @@ def plan(
     iterations = 0
     stop: Status | None = None
     refine_deadline = float("inf")
+    out_of_memory = False
     while open_:
         iterations += 1
         if iterations % CHECK_EVERY == 0:
@@ -150,6 +154,9 @@ def plan(
             if stop is not None:
                 break
             if goal is not None and budget.elapsed_ms() / 1000.0 >= refine_deadline:
+                break
+            if len(explored) * max(n, 1) > MEMORY_ENTRIES:
+                out_of_memory = True
                 break
             if iterations % (CHECK_EVERY * 8) == 0:
                 budget.report(iterations, None if goal is None else float(goal.g))
@@ -208,6 +215,9 @@ def plan(
     if goal is None:
         if stop is not None:
             result.status = stop
+        elif out_of_memory:
+            result.status = Status.TIMEOUT
+            result.message = f"LaCAM stopped at its memory budget ({len(explored)} configurations)"
         elif not open_:
             result.status = Status.NO_VALID_PATH
             result.message = "LaCAM explored every reachable configuration: no solution exists"
@@ -217,6 +227,10 @@ def plan(
     result.first_solution_ms = found_at
     if stop is not None:
         result.warnings.append(f"refinement stopped early ({stop.value})")
+    if out_of_memory:
+        result.warnings.append(
+            f"refinement stopped at the memory budget ({len(explored)} configurations)"
+        )
     configs = []
     at: _Node | None = goal
     while at is not None:

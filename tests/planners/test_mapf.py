@@ -291,3 +291,31 @@ def test_lacam_solves_every_mapf_scenario_file(map_name: str, scen: str) -> None
     assert p.agents == k >= 32
     result = run("lacam", p, {"refine_s": 0.0}, seed=0, budget=Budget(30))
     assert result.solved, (map_name, scen, k, result.status)
+
+
+def test_a_conflicting_solution_is_a_bug_never_a_result(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A solver that returns colliding paths makes the runner raise (the service's 500)."""
+    from dataclasses import replace
+
+    from planners.mapf import registry
+    from planners.mapf.instance import MapfResult
+
+    def collide(problem, graph, dist, starts, goals, params, *, rng, budget):  # type: ignore[no-untyped-def]
+        a = graph.vertices_of(np.array([(1, 0), (1, 1), (1, 2), (1, 3), (1, 4)]))
+        b = graph.vertices_of(np.array([(1, 4), (1, 3), (1, 2), (1, 1), (1, 0)]))
+        return MapfResult(Status.SOLVED), [a, b]  # both in (1, 2) at t = 2
+
+    fake = replace(MAPF_REGISTRY["pibt"], plan=collide)
+    monkeypatch.setitem(registry.MAPF_REGISTRY, "pibt", fake)
+    p = problem(BAY, [(1, 0), (1, 4)], [(1, 4), (1, 0)])
+    with pytest.raises(RuntimeError, match="vertex conflict"):
+        run("pibt", p, seed=0)
+
+
+def test_lacam_memory_is_bounded(monkeypatch: pytest.MonkeyPatch) -> None:
+    from planners.mapf import lacam
+
+    monkeypatch.setattr(lacam, "MEMORY_ENTRIES", 8)
+    p = problem(["....."], [(0, 0), (0, 4)], [(0, 4), (0, 0)])  # needs all 20 configurations
+    result = run("lacam", p, seed=0, budget=Budget(5))
+    assert result.status is Status.TIMEOUT and "memory budget" in result.message
