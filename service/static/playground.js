@@ -1075,7 +1075,13 @@ async function main() {
   $("run").addEventListener("click", runAll);
   $("radius").addEventListener("input", () => draw());
   for (const id of ["show-graph", "show-raw", "show-cells"]) $(id).addEventListener("change", () => draw());
-  $("api-key").addEventListener("change", () => loadAlgorithms());
+  // the key lives for this tab only (sessionStorage), never in the page's URL or in curl output
+  $("api-key").value = sessionStorage.getItem("planner-api-key") || "";
+  $("api-key").addEventListener("change", () => {
+    sessionStorage.setItem("planner-api-key", $("api-key").value.trim());
+    say("");
+    loadAlgorithms();
+  });
   window.addEventListener("resize", () => { if (state.map) { layout(); draw(); plot(); } });
 
   const examples = await (await fetch("/static/examples.json")).json();

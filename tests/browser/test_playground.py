@@ -7,13 +7,16 @@ must give the same length as the row the page shows.
 from __future__ import annotations
 
 import json
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import httpx
 import pytest
 
+from service.settings import Settings
 from tests.browser.conftest import CHROMIUM, ENABLE, Watch
+from tests.service.conftest import LiveServer
 
 if CHROMIUM is None:
     pytest.skip(ENABLE, allow_module_level=True)
@@ -223,6 +226,51 @@ def test_swagger_try_it_out_runs_an_example(page: Page, server: str) -> None:
     status.wait_for(timeout=TIMEOUT_MS)
     assert status.inner_text().strip() == "200"
     assert '"SOLVED"' in block.locator(".live-responses-table").inner_text()
+    watch.assert_clean()
+
+
+KEY = "playground-test-key"
+
+
+@pytest.fixture(scope="module")
+def keyed_server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """The app with an API key (issue 12's PLANNER_API_KEYS); skipped where it has none."""
+    if "api_keys" not in Settings.model_fields:
+        pytest.skip("this service has no API keys (Settings.api_keys)")
+    db = tmp_path_factory.mktemp("keyed-store") / "jobs.sqlite3"
+    live = LiveServer(Settings(workers=1, db=str(db), api_keys=KEY))
+    with live:
+        yield f"http://127.0.0.1:{live.port}"
+
+
+def test_with_api_keys_the_key_field_is_sent(page: Page, keyed_server: str) -> None:
+    tab, watch = page
+    tab.goto(f"{keyed_server}/")
+    tab.wait_for_selector("body[data-ready=true]", timeout=TIMEOUT_MS)
+    assert "401" in tab.locator("#message").inner_text() or "key" in (
+        tab.locator("#message").inner_text().lower()
+    )
+    # the browser logs the refused GET /v1/algorithms; nothing else may fail
+    assert all("401" in e for e in watch.errors), watch.errors
+    watch.errors.clear()
+    tab.locator("#api-key").fill(KEY)
+    tab.locator("#api-key").dispatch_event("change")
+    tab.locator("#algorithms option[value=astar]").wait_for(state="attached", timeout=TIMEOUT_MS)
+    tab.get_by_test_id("algorithm-select").select_option(["astar"])
+    tab.get_by_test_id("run").click()
+    row = tab.locator("[data-testid=result-row][data-algorithm=astar]")
+    row.wait_for(timeout=TIMEOUT_MS)
+    assert row.get_attribute("data-status") == "SOLVED"
+    job = httpx.get(
+        f"{keyed_server}/v1/jobs/{row.get_attribute('data-job')}",
+        headers={"Authorization": f"Bearer {KEY}"},
+        timeout=10,
+    )
+    assert job.status_code == 200 and job.json()["state"] == "succeeded"
+    assert httpx.get(f"{keyed_server}/v1/jobs", timeout=10).status_code == 401
+    row.get_by_role("button", name="copy as curl").click()
+    curl = tab.locator("#curl").inner_text()
+    assert "$PLANNER_API_KEY" in curl and KEY not in curl
     watch.assert_clean()
 
 
