@@ -319,3 +319,18 @@ def test_lacam_memory_is_bounded(monkeypatch: pytest.MonkeyPatch) -> None:
     p = problem(["....."], [(0, 0), (0, 4)], [(0, 4), (0, 0)])  # needs all 20 configurations
     result = run("lacam", p, seed=0, budget=Budget(5))
     assert result.status is Status.TIMEOUT and "memory budget" in result.message
+
+
+@pytest.mark.parametrize("name", SOLVERS)
+@pytest.mark.parametrize(
+    ("objective", "behavior"), [("makespan", "stay"), ("sum_of_costs", "disappear")]
+)
+def test_objectives_and_goal_behaviors_on_a_movingai_map(
+    name: str, objective: str, behavior: str
+) -> None:
+    base = movingai("room-32-32-4", "even-1", {"cbs": 6, "prioritized": 20}.get(name, 40))
+    p = MapfProblem(
+        base.blocked, base.starts, base.goals, goal_behavior=behavior, objective=objective
+    )  # type: ignore[arg-type]
+    result = solve(name, p, 20.0, **({"refine_s": 0.2} if name == "lacam" else {}))
+    assert result.solved, (result.status, result.message)  # and conflict-free (solve)
