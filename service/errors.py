@@ -182,6 +182,10 @@ def from_validation_errors(raw: Sequence[Any]) -> ProblemError:
                 message = f"Field required; one of {sorted(REGISTRY)}."
             errors.append(field_error("algorithm", message, kind))
             continue
+        elif kind == "mapf_algorithm" and not isinstance(err.get("input"), dict):
+            message = "The request body must be a JSON object."
+            errors.append(field_error("", message, "model_type"))
+            continue
         elif kind == "mapf_algorithm":  # schemas.mapf's discriminator: an unknown solver
             code = "INVALID_PLANNER"
             body = err.get("input")

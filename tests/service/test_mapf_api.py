@@ -204,3 +204,29 @@ def test_registered_map_by_id(api: Client) -> None:
     assert job.status_code == 202, job.text
     missing = {**request, "map": {"id": "0" * 64}}
     assert_problem(api.post("/v1/mapf", json=missing), 404, "MAP_NOT_FOUND")
+
+
+@pytest.mark.parametrize(
+    "text",
+    [
+        "{",
+        '{"map": {"kind": "grid", "rows": ["..."]}, "agents": []}',
+        '{"map": {"kind": "grid", "rows": ["..."]}, "agents": [{"id": "a", "start": [NaN, 0],'
+        ' "goal": [2.5, 0.5]}]}',
+        '{"map": {"kind": "grid", "rows": ["..."]}, "agents": [{"id": "' + "x" * 65 + '",'
+        ' "start": [0.5, 0.5], "goal": [2.5, 0.5]}]}',
+        '{"map": {"kind": "grid", "rows": ["..."]}, "agents": [{"id": "a", "start": [0.5],'
+        ' "goal": [2.5, 0.5]}]}',
+        '{"map": {"kind": "grid", "rows": ["..."]}, "agents": [{"id": "a", "start": [0.5, 0.5],'
+        ' "goal": [2.5, 0.5]}], "objective": "fastest"}',
+        '{"map": {"kind": "grid", "rows": ["..."]}, "agents": [{"id": "a", "start": [0.5, 0.5],'
+        ' "goal": [2.5, 0.5]}], "algorithm": "lacam", "params": {"refine_s": -1}}',
+        '{"map": {"kind": "grid", "rows": ["..."]}, "agents": [{"id": "a", "start": [0.5, 0.5],'
+        ' "goal": [2.5, 0.5]}], "time_limit_s": 100000}',
+        "[1, 2]",
+    ],
+)
+def test_malformed_bodies_are_clear_422s(api: Client, text: str) -> None:
+    r = api.post("/v1/mapf", content=text, headers={"content-type": "application/json"})
+    doc = assert_problem(r, 422, r.json().get("code", "?"))
+    assert doc["code"] in ("VALIDATION_ERROR", "LIMIT_EXCEEDED"), doc
