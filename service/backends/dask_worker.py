@@ -49,7 +49,8 @@ def execute(task: AnyTask, key: str) -> AnyResult:
     """Plan ``task`` under its budget on this worker (the Dask twin of ``service.worker``)."""
     worker = get_worker()
     event = Event(cancel_event_name(key), client=worker.client)
-    checked = [0.0, False]  # last poll time, last answer
+    checked = [time.monotonic(), False]  # last poll time, last answer (first poll after 100 ms:
+    # a short task never pays a scheduler round trip for its cancel flag)
 
     def stop() -> bool:
         now = time.monotonic()
