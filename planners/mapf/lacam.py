@@ -18,6 +18,11 @@ restarts from the initial configuration. Edge costs: ``sum_of_costs`` counts the
 resting at their goal across the step, ``makespan`` counts 1 per step; h is the sum (or max) of
 the agents' distances. The returned costs are always recomputed from the paths.
 
+With ``lns`` (default) the second half of ``refine_s`` goes to MAPF-LNS
+(``planners.mapf.lns``, Li et al. 2021) on the best LaCAM* solution: in Python our LaCAM* runs
+thousands of iterations a second, not the paper's millions, and replanning small groups of
+agents improves the sum of costs far more in that time.
+
 Repairs: none of the papers' rules are changed; "disappear" agents are forced out of the map on
 arrival (one low-level choice, -1), which the papers do not cover.
 """
@@ -29,6 +34,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from planners.mapf import lns
 from planners.mapf.instance import (
     GoalBehavior,
     Graph,
@@ -58,6 +64,11 @@ class LacamParams:
         le=86_400.0,
     )
     swap: bool = param(True, doc="LaCAM2's swap operation in the PIBT configuration generator.")
+    lns: bool = param(
+        True,
+        doc="Spend the second half of refine_s on MAPF-LNS (replanning groups of 8 agents by "
+        "space-time A*) instead of LaCAM* alone.",
+    )
 
 
 @dataclass(eq=False)
@@ -170,7 +181,7 @@ def plan(
         if goal is None and costs.is_goal(node.config):
             goal = node
             found_at = budget.elapsed_ms()
-            refine_deadline = found_at / 1000.0 + params.refine_s
+            refine_deadline = found_at / 1000.0 + params.refine_s * (0.5 if params.lns else 1.0)
             if params.refine_s <= 0:
                 break
             continue
@@ -236,7 +247,13 @@ def plan(
     while at is not None:
         configs.append(at.config)
         at = at.parent
-    return result, paths_from_configs(np.array(configs[::-1], dtype=np.int32), goals, disappear)
+    paths = paths_from_configs(np.array(configs[::-1], dtype=np.int32), goals, disappear)
+    left = found_at / 1000.0 + params.refine_s - budget.elapsed_ms() / 1000.0
+    if params.lns and stop is None and not out_of_memory and left > 0:
+        seconds = min(left, budget.remaining_s())
+        paths, _ = lns.improve(paths, graph, dist, starts, goals, stay=not disappear,
+                               seconds=seconds, rng=rng, budget=budget)  # fmt: skip
+    return result, paths
 
 
 def _rewrite(

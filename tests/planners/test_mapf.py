@@ -334,3 +334,26 @@ def test_objectives_and_goal_behaviors_on_a_movingai_map(
     )  # type: ignore[arg-type]
     result = solve(name, p, 20.0, **({"refine_s": 0.2} if name == "lacam" else {}))
     assert result.solved, (result.status, result.message)  # and conflict-free (solve)
+
+
+def test_lns_refinement_keeps_the_plan_valid_and_never_worse() -> None:
+    """MAPF-LNS (lacam's default second half of refine_s) on LaCAM's first plan for 60 agents:
+    still conflict-free, and its sum of costs never grows (groups are kept only if cheaper)."""
+    from planners.mapf import lacam, lns
+    from planners.mapf.instance import Graph, distance_table
+
+    p = movingai("random-32-32-10", "random-1", 60)
+    graph = Graph.from_blocked(p.blocked)
+    starts = graph.vertices_of(p.starts).astype(np.int32)
+    goals = graph.vertices_of(p.goals).astype(np.int32)
+    dist = distance_table(graph, goals)
+    params = lacam.LacamParams(refine_s=0.0)
+    first, paths = lacam.plan(p, graph, dist, starts, goals, params, rng=np.random.default_rng(0),
+                              budget=Budget(10))  # fmt: skip
+    assert first.status is Status.SOLVED and paths is not None
+    better, iterations = lns.improve(paths, graph, dist, starts, goals, stay=True, seconds=0.5,
+                                     rng=np.random.default_rng(1), budget=Budget(10))  # fmt: skip
+    assert iterations > 0
+    cells = [graph.cells_of(q) for q in better]
+    assert find_conflicts(p.blocked, p.starts, p.goals, cells) == []
+    assert sum(len(q) for q in better) <= sum(len(q) for q in paths)
