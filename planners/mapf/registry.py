@@ -36,11 +36,13 @@ MAPF_REGISTRY: dict[str, MapfSolverSpec] = {
         lacam.plan,
         lacam.LacamParams,
         "LaCAM: depth-first search over configurations with lazily added constraints, PIBT "
-        "as the successor generator; complete, and LaCAM*'s anytime refinement improves the "
-        "solution while refine_s lasts. The default, for large teams.",
+        "as the successor generator; complete; for refine_s LaCAM*'s anytime refinement, then "
+        "MAPF-LNS, improve the solution. The default, for large teams.",
         "Okumura, K. (2023). LaCAM: search-based algorithm for quick multi-agent pathfinding. "
         "Proc. AAAI 2023, 11655-11662; Okumura, K. (2023). Improving LaCAM for scalable "
-        "eventually optimal multi-agent pathfinding. Proc. IJCAI 2023, 243-251.",
+        "eventually optimal multi-agent pathfinding. Proc. IJCAI 2023, 243-251; Li, J., Chen, "
+        "Z., Harabor, D., Stuckey, P. J. and Koenig, S. (2021). Anytime multi-agent path finding "
+        "via large neighborhood search. Proc. IJCAI 2021, 4127-4135.",
         complete=True,
         optimal=False,
         warm_params={"refine_s": 0.01},
