@@ -1,13 +1,20 @@
-"""Seed 003's Table 1 on our reconstruction of its factory, plus MAKLINK timings.
+"""Seed 003's MAKLINK colonies on generated maps (issue 9's targets), the MAKLINK graph, and
+Table 1 on our reconstruction of the paper's factory.
 
-Run: ``.venv/bin/python benchmarks/maklink.py [--runs 50] [--random 20]``
+Run: ``.venv/bin/python benchmarks/maklink.py [--maps 30] [--seeds 10] [--first-map 1000]
+[--runs 50] [--no-factory]``
 
-Compares ``aco_maklink_classic`` (the paper's traditional colony) and ``aco_maklink`` (its
-improved colony), with the paper's parameters, over ``--runs`` seeds on the factory map in
-``tests/planners/factory_map.json`` (the paper's map was not published; ours is a
-reconstruction). Prints mean best length, mean convergence iteration, the visibility-graph
-optimum, the best path through the MAKLINK nodes, and the median time per run; then the same
-ratios on random layouts from a fixed-seed generator, to show how map-dependent the figures are.
+1. Generated suite: ``--maps`` random polygon maps (``planners.generate``, map seeds
+   ``first-map ...``, 15-30 convex obstacles, four layouts; the defaults were tuned on map seeds
+   0-11, never on these), ``--seeds`` runs per planner configuration and map. Per configuration:
+   the median over maps of the per-map median length / visibility-graph optimum, its p90, the
+   mean iteration-best length of the first and the last 10 iterations (/ optimum), the share of
+   runs whose last-10 mean is below their first-10 mean, the median best iteration and time.
+   Then win rates per map (strictly shorter per-map median; ties counted apart).
+2. The MAKLINK graph on the same maps: free links, build time, boundary links' length against
+   the shortest link from their obstacle end to the boundary, links ending at a corner.
+3. Seed 003's Table 1 on ``tests/planners/factory_map.json`` (a reconstruction; the paper's map
+   was not published), ``--runs`` seeds each, the paper's parameters and our defaults.
 """
 
 from __future__ import annotations
@@ -17,12 +24,15 @@ import json
 import statistics
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import shapely
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
-from shapely.geometry import Point, Polygon
 
+from planners.generate import random_polygon_map
+from planners.maklink import classic, improved
 from planners.maklink.graph import build_maklink
 from planners.polygons import PolygonEnv
 from planners.problem import Problem, Status
@@ -30,43 +40,156 @@ from planners.runner import run
 
 ROOT = Path(__file__).resolve().parents[1]
 FACTORY = ROOT / "tests" / "planners" / "factory_map.json"
-PAPER = {"aco_maklink": (60.31, 46), "aco_maklink_classic": (68.24, 75)}
-CONFIGS = [
-    ("traditional", "aco_maklink_classic", False),
-    ("improved", "aco_maklink", False),
-    ("improved+smooth", "aco_maklink", True),
+PAPER_TABLE = {"aco_maklink": (60.31, 46), "aco_maklink_classic": (68.24, 75)}
+CONFIGS: dict[str, tuple[str, dict[str, Any]]] = {
+    "aco_maklink": ("aco_maklink", {}),
+    "aco_maklink alpha=0": ("aco_maklink", {"alpha": 0.0}),
+    "aco_maklink paper": ("aco_maklink", dict(improved.PAPER)),
+    "aco_maklink paper alpha=0": ("aco_maklink", {**improved.PAPER, "alpha": 0.0}),
+    "aco_maklink goal": ("aco_maklink", {"global_factor": "goal"}),
+    "aco_maklink goal alpha=0": ("aco_maklink", {"global_factor": "goal", "alpha": 0.0}),
+    "aco_maklink_classic": ("aco_maklink_classic", {}),
+    "aco_maklink_classic paper": ("aco_maklink_classic", dict(classic.PAPER)),
+}
+WINS = [
+    ("aco_maklink", "aco_maklink_classic"),
+    ("aco_maklink", "aco_maklink alpha=0"),
+    ("aco_maklink", "aco_maklink paper"),
+    ("aco_maklink paper", "aco_maklink_classic paper"),
+    ("aco_maklink paper", "aco_maklink paper alpha=0"),
+    ("aco_maklink goal", "aco_maklink goal alpha=0"),
+    ("aco_maklink_classic", "aco_maklink_classic paper"),
 ]
 
 
-def midpoint_bound(env: PolygonEnv, start: tuple[float, float], goal: tuple[float, float]) -> float:
-    """Shortest path that only turns at MAKLINK nodes (what the improved colony can reach)."""
-    maklink = build_maklink(env)
-    nodes = maklink.network(start, goal).nodes
+def generated_problem(seed: int) -> tuple[Problem, dict[str, Any]]:
+    spec = random_polygon_map(seed)
+    env = PolygonEnv.from_spec(spec["obstacles"], bounds=spec["bounds"])
+    return Problem(env, tuple(spec["start"]), tuple(spec["goal"])), spec
+
+
+def candidate_bound(problem: Problem, *, visible: bool) -> float:
+    """Shortest path that turns only at MAKLINK nodes: over every visible node pair (the
+    improved colony's candidates) or over the network's edges (the classic colony's)."""
+    maklink = build_maklink(problem.env)  # type: ignore[arg-type]
+    network = maklink.network(problem.start, problem.goal)
+    nodes = network.nodes
     n = len(nodes)
-    i, j = np.triu_indices(n, k=1)
-    visible = maklink.workspace.segments_free(nodes[i], nodes[j])
+    if visible:
+        i, j = np.triu_indices(n, k=1)
+        keep = maklink.workspace.segments_free(nodes[i], nodes[j])
+        i, j = i[keep], j[keep]
+    else:
+        i, j = network.edges[:, 0], network.edges[:, 1]
     weights = np.zeros((n, n))
-    weights[i[visible], j[visible]] = np.hypot(*(nodes[i] - nodes[j]).T)[visible]
-    dist = dijkstra(csr_matrix(weights + weights.T), indices=n - 2)
-    return float(dist[n - 1])
+    weights[i, j] = np.hypot(*(nodes[i] - nodes[j]).T)
+    return float(dijkstra(csr_matrix(weights + weights.T), indices=n - 2)[n - 1])
 
 
-def colony_runs(name: str, problem: Problem, smooth: bool, seeds: range) -> dict[str, float]:
-    lengths, iterations, times = [], [], []
+def runs_on(name: str, params: dict[str, Any], problem: Problem, seeds: range) -> dict[str, Any]:
+    lengths, first, last, best_it, ms = [], [], [], [], []
     for seed in seeds:
-        result = run(name, problem, {"smooth": smooth}, seed=seed)
+        result = run(name, problem, params, seed=seed)
         if result.status is not Status.SOLVED or result.length is None:
-            raise SystemExit(f"{name} seed {seed}: {result.status} {result.message}")
+            raise SystemExit(f"{name} {params} seed {seed}: {result.status} {result.message}")
+        assert result.convergence is not None
+        walks = result.convergence.iteration_best
         lengths.append(result.length)
-        iterations.append(result.best_iteration or 0)
-        times.append(result.planning_time_ms)
-    return {
-        "mean": float(np.mean(lengths)),
-        "min": float(np.min(lengths)),
-        "max": float(np.max(lengths)),
-        "iter": float(np.mean(iterations)),
-        "ms": statistics.median(times),
-    }
+        first.append(float(np.nanmean(walks[:10])))
+        last.append(float(np.nanmean(walks[-10:])))
+        best_it.append(result.best_iteration or 0)
+        ms.append(result.planning_time_ms)
+    return {"len": lengths, "first": first, "last": last, "best_it": best_it, "ms": ms}
+
+
+def generated_suite(first_map: int, n_maps: int, seeds: range) -> None:
+    maps = range(first_map, first_map + n_maps)
+    for name in ("aco_maklink", "aco_maklink_classic"):  # compile / load numba code first
+        run(name, generated_problem(maps[0])[0], {"iterations": 2}, seed=0)
+    per_map: dict[str, list[dict[str, Any]]] = {label: [] for label in CONFIGS}
+    bounds, network_bounds, layouts = [], [], []
+    t0 = time.perf_counter()
+    for m in maps:
+        problem, spec = generated_problem(m)
+        optimum = run("visibility_graph", problem, seed=0).length
+        assert optimum is not None
+        layouts.append(spec["layout"])
+        bounds.append(candidate_bound(problem, visible=True) / optimum)
+        network_bounds.append(candidate_bound(problem, visible=False) / optimum)
+        for label, (name, params) in CONFIGS.items():
+            r = runs_on(name, params, problem, seeds)
+            for key in ("len", "first", "last"):
+                r[key] = np.array(r[key]) / optimum
+            per_map[label].append(r)
+    elapsed = time.perf_counter() - t0
+    counts = {layout: layouts.count(layout) for layout in sorted(set(layouts))}
+    print(
+        f"Generated maps {maps.start}..{maps.stop - 1} ({n_maps}: {counts}), "
+        f"{len(seeds)} seeds each (0..{len(seeds) - 1}), {elapsed:.0f} s"
+    )
+    print(
+        "Best path through MAKLINK nodes / optimum, median over maps: "
+        f"visible pairs (aco_maklink's candidates) {np.median(bounds):.3f}, "
+        f"network edges (aco_maklink_classic's) {np.median(network_bounds):.3f}"
+    )
+    header = (
+        f"{'configuration':<27} {'median':>7} {'p90':>6} {'first10':>8} {'last10':>7} "
+        f"{'runs improving':>14} {'best it.':>8} {'ms/run':>7}"
+    )
+    print(header)
+    print("-" * len(header))
+    medians = {}
+    for label, rows in per_map.items():
+        med = np.array([np.median(r["len"]) for r in rows])
+        medians[label] = med
+        first = np.mean([np.mean(r["first"]) for r in rows])
+        last = np.mean([np.mean(r["last"]) for r in rows])
+        improving = np.mean([np.mean(r["last"] < r["first"]) for r in rows])
+        best_it = np.median([np.median(r["best_it"]) for r in rows])
+        ms = np.median([np.median(r["ms"]) for r in rows])
+        print(
+            f"{label:<27} {np.median(med):>7.3f} {np.percentile(med, 90):>6.3f} {first:>8.3f} "
+            f"{last:>7.3f} {improving:>14.0%} {best_it:>8.0f} {ms:>7.1f}"
+        )
+    print("(lengths / visibility-graph optimum; first10/last10: mean iteration-best walk)")
+    print()
+    print("Per-map median length, strictly shorter (wins / ties / losses over the maps):")
+    for a, b in WINS:
+        wins, ties = np.mean(medians[a] < medians[b]), np.mean(medians[a] == medians[b])
+        print(f"  {a:<27} vs {b:<27} {wins:>4.0%} / {ties:>4.0%} / {1 - wins - ties:>4.0%}")
+    print(
+        "Targets (issue 9): aco_maklink median <= 1.10; beats aco_maklink_classic and its own "
+        "alpha=0 run on >= 80 % of maps; last10 < first10."
+    )
+
+
+def graph_figures(first_map: int, n_maps: int) -> None:
+    links, build_ms, ratios, corners = [], [], [], 0
+    for m in range(first_map, first_map + n_maps):
+        env = generated_problem(m)[0].env
+        assert isinstance(env, PolygonEnv)
+        t = time.perf_counter()
+        maklink = build_maklink(env)
+        build_ms.append((time.perf_counter() - t) * 1000.0)
+        links.append(len(maklink.links))
+        ring = maklink.workspace.boundary.exterior
+        tol = 1e-9 * maklink.workspace.scale
+        ends = maklink.links.reshape(-1, 2)
+        on = (shapely.distance(ring, shapely.points(ends)) <= tol).reshape(-1, 2)
+        one = on.sum(axis=1) == 1
+        inner = np.where(on[one, :1], maklink.links[one, 1], maklink.links[one, 0])
+        length = np.hypot(*(maklink.links[one, 0] - maklink.links[one, 1]).T)
+        ratios.extend((length / shapely.distance(ring, shapely.points(inner))).tolist())
+        box = np.asarray(ring.coords)
+        corners += int((np.hypot(*(ends[:, None] - box[None]).T) < tol).any(axis=0).sum())
+    r = np.array(ratios)
+    print(
+        f"MAKLINK graph on the same {n_maps} maps: {np.mean(links):.0f} free links on average, "
+        f"build median {statistics.median(build_ms):.1f} ms; {len(r)} boundary links, length / "
+        f"shortest link from their obstacle end to the boundary: median {np.median(r):.3f}, "
+        f"p75 {np.percentile(r, 75):.3f}, p90 {np.percentile(r, 90):.3f}; "
+        f"{corners} end at a workspace corner"
+    )
 
 
 def factory_table(runs: int) -> None:
@@ -74,112 +197,63 @@ def factory_table(runs: int) -> None:
     env = PolygonEnv.from_spec(spec["obstacles"], bounds=spec["bounds"])
     start, goal = tuple(spec["start"]), tuple(spec["goal"])
     problem = Problem(env, start, goal)
-    for name in ("aco_maklink_classic", "aco_maklink"):
-        run(name, problem, {"iterations": 2}, seed=0)  # compile / load numba code first
-
     build_ms = []
     for _ in range(200):
         t0 = time.perf_counter()
         maklink = build_maklink(env)
         build_ms.append((time.perf_counter() - t0) * 1000.0)
     optimum = run("visibility_graph", problem, seed=0).length or float("nan")
-    bound = midpoint_bound(env, start, goal)
-
     print(f"Map: {FACTORY.relative_to(ROOT)} (reconstruction; the paper's map is unpublished)")
-    print(f"  50 m x 40 m, S{start}, T{goal}, {len(env.obstacles)} convex obstacles")
     print(
-        f"MAKLINK construction: median {statistics.median(build_ms):.2f} ms over 200 builds "
-        f"(target < 20 ms); {len(maklink.links)} free links, {len(maklink.regions)} convex regions"
+        f"  50 m x 40 m, S{start}, T{goal}, {len(env.obstacles)} convex obstacles; MAKLINK build "
+        f"median {statistics.median(build_ms):.2f} ms over 200 builds (target < 20 ms), "
+        f"{len(maklink.links)} free links, {len(maklink.regions)} convex regions"
     )
-    print(f"Visibility-graph optimum: {optimum:.2f} m")
     print(
-        f"Shortest path turning only at MAKLINK nodes: {bound:.2f} m "
-        "(no colony path, smoothed or not, is shorter)"
+        f"Visibility-graph optimum {optimum:.2f} m; best path through MAKLINK nodes "
+        f"{candidate_bound(problem, visible=True):.2f} m (visible pairs), "
+        f"{candidate_bound(problem, visible=False):.2f} m (network edges)"
     )
-    print()
-    print(f"Seed 003 Table 1, {runs} runs each (seeds 0..{runs - 1}), paper's parameters:")
+    print(f"Seed 003 Table 1, {runs} runs each (seeds 0..{runs - 1}):")
     header = (
-        f"{'algorithm':<16} {'mean best (m)':>13} {'min':>7} {'max':>7} {'/optimum':>9} "
-        f"{'mean conv. iter':>15} {'median ms/run':>13} {'paper (m / iter)':>17}"
+        f"{'configuration':<27} {'mean best (m)':>13} {'min':>7} {'max':>7} {'/optimum':>9} "
+        f"{'mean best it.':>13} {'median ms/run':>13} {'paper (m / it.)':>16}"
     )
     print(header)
     print("-" * len(header))
-    rows = {}
-    for label, name, smooth in CONFIGS:
-        r = colony_runs(name, problem, smooth, range(runs))
-        rows[label] = r
-        paper = PAPER[name] if not smooth else None
+    rows = [
+        ("aco_maklink_classic paper", "aco_maklink_classic", dict(classic.PAPER)),
+        ("aco_maklink paper", "aco_maklink", dict(improved.PAPER)),
+        ("aco_maklink_classic", "aco_maklink_classic", {}),
+        ("aco_maklink", "aco_maklink", {}),
+        ("aco_maklink + smooth", "aco_maklink", {"smooth": True}),
+    ]
+    for label, name, params in rows:
+        r = runs_on(name, params, problem, range(runs))
+        lengths = np.array(r["len"])
+        paper = PAPER_TABLE[name] if label.endswith("paper") else None
         paper_txt = f"{paper[0]:.2f} / {paper[1]}" if paper else "-"
         print(
-            f"{label:<16} {r['mean']:>13.2f} {r['min']:>7.2f} {r['max']:>7.2f} "
-            f"{r['mean'] / optimum:>9.3f} {r['iter']:>15.1f} {r['ms']:>13.1f} {paper_txt:>17}"
+            f"{label:<27} {lengths.mean():>13.2f} {lengths.min():>7.2f} {lengths.max():>7.2f} "
+            f"{lengths.mean() / optimum:>9.3f} {np.mean(r['best_it']):>13.1f} "
+            f"{statistics.median(r['ms']):>13.1f} {paper_txt:>16}"
         )
-    ratio = rows["improved"]["mean"] / rows["traditional"]["mean"]
-    print(
-        f"improved / traditional mean length: {ratio:.3f} (paper: {60.31 / 68.24:.3f}); "
-        f"targets: one 20-ant x 100-iteration run < 100 ms"
-    )
-
-
-def random_layout(gen: np.random.Generator) -> PolygonEnv | None:
-    start, goal = Point(5, 35), Point(45, 5)
-    polygons: list[Polygon] = []
-    for _ in range(200):
-        t, offset = gen.uniform(0.2, 0.8), gen.uniform(-8.0, 8.0)
-        centre = np.array([5 + 40 * t, 35 - 30 * t]) + offset * np.array([0.6, 0.8])
-        pts = centre + gen.uniform(-1, 1, (6, 2)) * gen.uniform(3, 8, 2)
-        hull = Polygon(pts).convex_hull
-        if hull.area < 10 or hull.distance(start) < 3 or hull.distance(goal) < 3:
-            continue
-        if not Polygon([(1, 1), (49, 1), (49, 39), (1, 39)]).contains(hull):
-            continue
-        if any(hull.distance(q) < 2.0 for q in polygons):
-            continue
-        polygons.append(hull)
-        if len(polygons) == 4:
-            obstacles = [np.asarray(p.exterior.coords)[:-1].tolist() for p in polygons]
-            env = PolygonEnv.from_spec(obstacles, bounds=[0, 0, 50, 40])
-            return None if env.segment_free((5, 35), (45, 5)) else env
-    return None
-
-
-def random_table(layouts: int, seeds: int) -> None:
-    gen = np.random.default_rng(2024)
-    ratios: dict[str, list[float]] = {label: [] for label, _, _ in CONFIGS}
-    bounds: list[float] = []
-    done = 0
-    while done < layouts:
-        env = random_layout(gen)
-        if env is None:
-            continue
-        problem = Problem(env, (5, 35), (45, 5))
-        optimum = run("visibility_graph", problem, seed=0).length or float("nan")
-        bounds.append(midpoint_bound(env, (5, 35), (45, 5)) / optimum)
-        for label, name, smooth in CONFIGS:
-            ratios[label].append(colony_runs(name, problem, smooth, range(seeds))["mean"] / optimum)
-        done += 1
-    print()
-    print(
-        f"{layouts} random layouts of 4 convex obstacles between S and T (generator seed 2024), "
-        f"{seeds} runs each: mean length / visibility-graph optimum"
-    )
-    print(f"{'':<16} {'median':>8} {'min':>8} {'max':>8}")
-    for label, values in [("MAKLINK bound", bounds), *ratios.items()]:
-        v = np.array(values)
-        print(f"{label:<16} {np.median(v):>8.3f} {v.min():>8.3f} {v.max():>8.3f}")
-    better = np.mean(np.array(ratios["improved"]) < np.array(ratios["traditional"]))
-    print(f"improved mean below traditional on {better:.0%} of the layouts")
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--maps", type=int, default=30)
+    parser.add_argument("--seeds", type=int, default=10)
+    parser.add_argument("--first-map", type=int, default=1000)
     parser.add_argument("--runs", type=int, default=50)
-    parser.add_argument("--random", type=int, default=20, help="random layouts (0 to skip)")
-    parser.add_argument("--random-seeds", type=int, default=10)
+    parser.add_argument("--no-factory", action="store_true")
     args = parser.parse_args()
-    factory_table(args.runs)
-    if args.random:
-        random_table(args.random, args.random_seeds)
+    generated_suite(args.first_map, args.maps, range(args.seeds))
+    print()
+    graph_figures(args.first_map, args.maps)
+    if not args.no_factory:
+        print()
+        factory_table(args.runs)
 
 
 if __name__ == "__main__":

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planners.maklink.core import Colony, ColonyParams, distances, plan_colony
+from planners.maklink.core import PAPER_LEARNING, Colony, ColonyParams, distances, plan_colony
 from planners.maklink.graph import Maklink, Network
 from planners.maklink.kernels import OMEGA_NONE
 from planners.problem import Budget, PlanResult, Problem, Status
@@ -21,6 +21,10 @@ from planners.problem import Budget, PlanResult, Problem, Status
 @dataclass(frozen=True)
 class MaklinkClassicParams(ColonyParams):
     """The traditional colony has only the shared parameters."""
+
+
+# Seed 003's traditional colony exactly (the defaults differ only in the pheromone mechanism).
+PAPER: dict[str, object] = dict(PAPER_LEARNING)
 
 
 def plan(

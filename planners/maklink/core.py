@@ -48,25 +48,36 @@ class ColonyParams:
     )
     smooth: bool = param(False, doc="Drop path points whose neighbours see each other.")
     deposit: str = param(
-        "paper",
+        "best_so_far",
         doc="Who deposits after an iteration: 'paper' (every arriving ant Q/L_k, seed 003 "
-        "eq. (14)-(15)), 'iteration_best', 'best_so_far' or 'rank' (the 5 best ants of the "
-        "iteration by rank weight, plus the best so far) - our extension.",
+        "eq. (14)-(15)); our extension: 'best_so_far' (default), 'iteration_best', or 'rank' "
+        "(the 5 best ants of the iteration by rank weight, plus the best so far).",
         choices=("paper", "iteration_best", "best_so_far", "rank"),
     )
     pheromone_bounds: bool = param(
-        False,
+        True,
         doc="MAX-MIN bounds (our extension): τ starts at, and stays within, "
-        "[τ_max / tau_ratio, τ_max], τ_max = Q / (ρ0 · L_best); off = seed 003 (τ0, no bounds).",
+        "[τ_max / tau_ratio, τ_max], τ_max = Q / (ρ0 · L_best); false = seed 003 (τ0, no bounds).",
     )
-    tau_ratio: float = param(50.0, doc="τ_max / τ_min when pheromone_bounds is on.", gt=1.0, le=1e6)
+    tau_ratio: float = param(
+        200.0, doc="τ_max / τ_min when pheromone_bounds is on.", gt=1.0, le=1e6
+    )
     restart_after: int = param(
-        0,
-        doc="Reset τ to τ_max after this many iterations without a shorter path "
-        "(0 = never, as seed 003; our extension, needs pheromone_bounds).",
+        25,
+        doc="Reset τ to τ_max after this many iterations without a shorter walk (our extension; "
+        "only with pheromone_bounds; 0 = never, as seed 003).",
         ge=0,
         le=10000,
     )
+
+
+# The paper's pheromone mechanism (seed 003 eq. (13)-(15)): every arriving ant deposits Q/L_k,
+# τ starts at τ0, no bounds, no restarts. ``{**PAPER_LEARNING}`` as params restores it.
+PAPER_LEARNING: dict[str, object] = {
+    "deposit": "paper",
+    "pheromone_bounds": False,
+    "restart_after": 0,
+}
 
 
 @dataclass(frozen=True)
@@ -195,8 +206,9 @@ def _run_colony(
         if status is not None:
             break
         uniforms = rng.random((params.ants, n))
+        attraction = (tau if params.alpha == 1.0 else tau**params.alpha) * gamma_beta
         walk_colony(
-            tau**params.alpha * gamma_beta, indptr, indices, colony.dist, goal_dist,
+            attraction, indptr, indices, colony.dist, goal_dist,
             colony.omega_mode, params.beta, colony.start, colony.goal, uniforms, paths, lengths,
         )  # fmt: skip
         arrived = np.isfinite(lengths)

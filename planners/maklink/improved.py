@@ -24,15 +24,31 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 
-from planners.maklink.core import Colony, ColonyParams, chunked, distances, plan_colony
+from planners.maklink.core import (
+    PAPER_LEARNING,
+    Colony,
+    ColonyParams,
+    chunked,
+    distances,
+    plan_colony,
+)
 from planners.maklink.graph import Maklink, Network
 from planners.maklink.kernels import OMEGA_GOAL, OMEGA_PAPER
 from planners.params import param
 from planners.problem import Budget, PlanResult, Problem, Status
 
+# Seed 003's improved colony exactly: its β and pheromone mechanism.
+PAPER: dict[str, object] = {**PAPER_LEARNING, "beta": 5.0, "global_factor": "paper"}
+
 
 @dataclass(frozen=True)
 class MaklinkParams(ColonyParams):
+    beta: float = param(
+        3.0,
+        doc="Heuristic weight β (seed 003: 5; 3 by default, see the module docstring).",
+        ge=0.0,
+        le=20.0,
+    )
     rho_max: float = param(
         0.5, doc="Upper bound ρ_max of the time-varying evaporation ρ_ij(t).", gt=0.0, lt=1.0
     )

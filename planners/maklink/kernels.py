@@ -43,6 +43,7 @@ def walk_colony(
     visited = np.zeros(n, dtype=np.bool_)
     weights = np.zeros(n)
     d_floor = 1e-12 * (1.0 + dist.max())
+    whole = int(beta) if beta == int(beta) and beta <= 8 else -1  # d^-β by products (no pow)
     for k in range(n_ants):
         visited[:] = False
         paths[k, :] = -1
@@ -67,7 +68,12 @@ def walk_colony(
                 if not visited[j]:
                     count += 1
                     d = max(dist[current, j] + omega * goal_dist[j], d_floor)
-                    w = attraction[current, j] * d ** (-beta)
+                    if whole >= 0:
+                        w = attraction[current, j]
+                        for _ in range(whole):
+                            w /= d
+                    else:
+                        w = attraction[current, j] * d ** (-beta)
                 weights[s - lo] = w
                 weight_sum += w
             if count == 0:
