@@ -18,7 +18,13 @@ from scipy.sparse.csgraph import connected_components
 
 from planners import metrics
 from planners.maklink.graph import Maklink, Network, build_maklink
-from planners.maklink.kernels import adjacency, deposit_path, update_pheromone, walk_colony
+from planners.maklink.kernels import (
+    adjacency,
+    deposit_nodes,
+    deposit_path,
+    update_pheromone,
+    walk_colony,
+)
 from planners.params import param
 from planners.polygons import PolygonEnv
 from planners.problem import (
@@ -27,6 +33,7 @@ from planners.problem import (
     PlanResult,
     Problem,
     RawPath,
+    Stage,
     Status,
     prepared,
 )
@@ -62,6 +69,13 @@ class ColonyParams:
     tau_ratio: float = param(
         200.0, doc="τ_max / τ_min when pheromone_bounds is on.", gt=1.0, le=1e6
     )
+    pheromone: str = param(
+        "node",
+        doc="Where pheromone lives: 'edge' (τ_ij, seed 003 eq. (1)) or 'node' (τ_j: every edge "
+        "into a node shares it, so an ant that leaves the best route can rejoin it; our "
+        "extension, default).",
+        choices=("edge", "node"),
+    )
     restart_after: int = param(
         25,
         doc="Reset τ to τ_max after this many iterations without a shorter walk (our extension; "
@@ -74,6 +88,7 @@ class ColonyParams:
 # The paper's pheromone mechanism (seed 003 eq. (13)-(15)): every arriving ant deposits Q/L_k,
 # τ starts at τ0, no bounds, no restarts. ``{**PAPER_LEARNING}`` as params restores it.
 PAPER_LEARNING: dict[str, object] = {
+    "pheromone": "edge",
     "deposit": "paper",
     "pheromone_bounds": False,
     "restart_after": 0,
@@ -142,7 +157,9 @@ def plan_colony(
             message="start and goal are not connected once obstacles are convex hulls "
             "(seed 003 rule 3)",
         )
-    return _run_colony(colony, network, maklink.workspace, params, graph, rng, budget)
+    return _run_colony(
+        colony, network, maklink.workspace, params, graph, rng, budget, refine=problem.refine
+    )
 
 
 def _unlocated(network: Network) -> str:
@@ -178,6 +195,36 @@ def _connected(colony: Colony) -> bool:
     return bool(labels[colony.start] == labels[colony.goal])
 
 
+Finish = Callable[[np.ndarray], tuple[float, list[Stage]]]
+
+
+def _finisher(
+    workspace: PolygonEnv, *, smooth: bool, refine: bool, stop: Callable[[], bool]
+) -> Finish | None:
+    """The stages after a walk: the shared line-of-sight ``smooth`` (params.smooth) and the
+    request-level ``refine`` (string pulling, ``metrics.refine``); None when neither is on.
+    Returns the last stage's length and every stage, from ``walk`` on."""
+    if not (smooth or refine):
+        return None
+
+    def visible(a: Any, b: Any) -> bool:
+        return workspace.segment_free((a[0], a[1]), (b[0], b[1]))
+
+    def finish(walk: np.ndarray) -> tuple[float, list[Stage]]:
+        path, stages = walk, [Stage("walk", walk)]
+        if smooth:
+            path = metrics.smooth(path, visible)
+            stages.append(Stage("smooth", path))
+        if refine:
+            path = metrics.refine(
+                path, visible, tol=metrics.REFINE_TOL * workspace.scale, stop=stop
+            )
+            stages.append(Stage("refine", path))
+        return metrics.length(path), stages
+
+    return finish
+
+
 def _run_colony(
     colony: Colony,
     network: Network,
@@ -186,7 +233,14 @@ def _run_colony(
     graph: dict[str, Any],
     rng: np.random.Generator,
     budget: Budget,
+    *,
+    refine: bool,
 ) -> PlanResult:
+    """The iterations. Each iteration's shortest walk goes through the stages after the walk
+    (``_finisher``) when one is on; ``convergence.best_length`` is then the shortest final
+    stage so far (what ``length`` measures), ``best_walk_length`` the shortest walk so far,
+    ``iteration_best``/``mean_length`` are walks. The answer is the walk whose final stage is
+    shortest, and that walk is what the best-so-far deposit reinforces."""
     n = len(colony.dist)
     n_iter = params.iterations
     tau = np.full((n, n), params.tau0)
@@ -196,7 +250,12 @@ def _run_colony(
     paths = np.full((params.ants, n), -1, dtype=np.int64)
     lengths = np.full(params.ants, np.inf)
     history = Convergence.empty(n_iter)
-    best_length, best_path = np.inf, np.full(n, -1, dtype=np.int64)
+    finish = _finisher(workspace, smooth=params.smooth, refine=refine, stop=budget.should_stop)
+    best_final, best_walk = np.inf, np.inf
+    answer = np.full(n, -1, dtype=np.int64)  # node ids of the answer's walk, -1 padded
+    answer_walk = np.inf  # its walk length (its deposit is Q / answer_walk)
+    stages: list[Stage] = []
+    seen: set[bytes] = set()
     bounded = params.pheromone_bounds
     improved_at = 0  # iteration of the last new best (for stagnation restarts)
     status: Status | None = None
@@ -212,34 +271,50 @@ def _run_colony(
             colony.omega_mode, params.beta, colony.start, colony.goal, uniforms, paths, lengths,
         )  # fmt: skip
         arrived = np.isfinite(lengths)
-        first_best = not np.isfinite(best_length)
+        first_best = not np.isfinite(best_final)
         if arrived.any():
             k = int(np.argmin(lengths))
-            if lengths[k] < best_length:
-                best_length = float(lengths[k])
-                best_path = paths[k].copy()
+            walk_nodes = paths[k][paths[k] >= 0]
+            if lengths[k] < best_walk:
+                best_walk = float(lengths[k])
+                improved_at = t
+            key = walk_nodes.tobytes()
+            if finish is None:
+                final, walk_stages = float(lengths[k]), None
+            elif key not in seen:
+                seen.add(key)
+                final, walk_stages = finish(network.nodes[walk_nodes])
+            else:
+                final, walk_stages = np.inf, None
+            if final < best_final:
+                best_final, answer, answer_walk = final, paths[k].copy(), float(lengths[k])
+                stages = walk_stages or []
                 improved_at = t
             history.iteration_best[t] = lengths[k]
             history.mean_length[t] = lengths[arrived].mean()
-        if np.isfinite(best_length):
-            history.best_length[t] = best_length
+        if np.isfinite(best_final):
+            history.best_length[t] = best_final
+            history.best_walk_length[t] = best_walk
         history.arrived_fraction[t] = arrived.mean()
         history.elapsed_ms[t] = budget.elapsed_ms()
         evaporation = colony.evaporation(t)
-        if bounded and np.isfinite(best_length):
-            tau_max = params.Q / (params.rho0 * best_length)
+        if bounded and np.isfinite(answer_walk):
+            tau_max = params.Q / (params.rho0 * answer_walk)
             if first_best or (params.restart_after and t - improved_at >= params.restart_after):
                 tau.fill(tau_max)  # MAX-MIN start (and restart): every edge equally attractive
                 improved_at = t
             else:
-                _deposit(tau, evaporation, paths, lengths, best_path, best_length, params)
+                _deposit(tau, evaporation, paths, lengths, answer, answer_walk, params)
                 np.clip(tau, tau_max / params.tau_ratio, tau_max, out=tau)
         else:
-            _deposit(tau, evaporation, paths, lengths, best_path, best_length, params)
+            _deposit(tau, evaporation, paths, lengths, answer, answer_walk, params)
         done = t + 1
-        budget.report(done, best_length if np.isfinite(best_length) else None)
+        if np.isfinite(best_final):
+            budget.report(done, best_final, best_walk)
+        else:
+            budget.report(done, None, None)
     convergence = history.truncated(done)
-    if not np.isfinite(best_length):
+    if not np.isfinite(best_final):
         message = "no ant reached the goal" + ("" if status else f" in {n_iter} iterations")
         return PlanResult(
             status or Status.TIMEOUT, convergence=convergence, graph=graph, message=message
@@ -247,14 +322,16 @@ def _run_colony(
     result = PlanResult(Status.SOLVED, convergence=convergence, graph=graph)
     if status is not None:
         result.warnings.append(f"stopped after {done} of {n_iter} iterations ({status.value})")
-    best_nodes = best_path[best_path >= 0]
-    path = network.nodes[best_nodes]
-    graph["path_nodes"] = best_nodes.tolist()
-    if params.smooth:
-        raw = path
-        path = metrics.smooth(raw, lambda a, b: workspace.segment_free(tuple(a), tuple(b)))
-        result.raw = RawPath(raw, metrics.length(raw), metrics.turns(raw))
-    result.path = path
+    answer_nodes = answer[answer >= 0]
+    graph["path_nodes"] = answer_nodes.tolist()
+    walk = network.nodes[answer_nodes]
+    if stages:
+        result.stages = stages
+        result.raw = RawPath(walk, metrics.length(walk), metrics.turns(walk))
+        result.path = stages[-1].path
+    else:
+        result.stages = [Stage("walk", walk)]
+        result.path = walk
     return result
 
 
@@ -272,21 +349,26 @@ def _deposit(
 ) -> None:
     """Evaporate, then deposit as ``params.deposit`` says (seed 003's eq. (13)–(15) for
     'paper')."""
-    if params.deposit == "paper":
+    put = deposit_nodes if params.pheromone == "node" else deposit_path
+    if params.deposit == "paper" and params.pheromone == "edge":
         update_pheromone(tau, evaporation, paths, lengths, params.Q)
         return
     tau *= 1.0 - evaporation
+    if params.deposit == "paper":
+        for k in np.flatnonzero(np.isfinite(lengths)).tolist():
+            put(tau, paths[k], params.Q / lengths[k])
+        return
     if not np.isfinite(best_length):
         return
     if params.deposit == "best_so_far":
-        deposit_path(tau, best_path, params.Q / best_length)
+        put(tau, best_path, params.Q / best_length)
     elif params.deposit == "iteration_best":
         k = int(np.argmin(lengths))
         if np.isfinite(lengths[k]):
-            deposit_path(tau, paths[k], params.Q / lengths[k])
+            put(tau, paths[k], params.Q / lengths[k])
     else:  # rank-based elitist ant system (Bullnheimer, Hartl & Strauss 1999)
         order = np.argsort(lengths, kind="stable")[:_RANKED]
         for r, k in enumerate(order.tolist()):
             if np.isfinite(lengths[k]):
-                deposit_path(tau, paths[k], (_RANKED - r) * params.Q / lengths[k])
-        deposit_path(tau, best_path, (_RANKED + 1) * params.Q / best_length)
+                put(tau, paths[k], (_RANKED - r) * params.Q / lengths[k])
+        put(tau, best_path, (_RANKED + 1) * params.Q / best_length)

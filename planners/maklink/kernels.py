@@ -132,3 +132,15 @@ def deposit_path(tau: np.ndarray, path: np.ndarray, amount: float) -> None:
             break
         tau[a, b] += amount
         tau[b, a] += amount
+
+
+@njit(cache=True)
+def deposit_nodes(tau: np.ndarray, path: np.ndarray, amount: float) -> None:
+    """Add ``amount`` to every edge *into* each node of ``path`` after the first: pheromone on
+    nodes (τ_ij = τ_j), stored in the same matrix so evaporation and bounds are shared."""
+    for s in range(1, path.shape[0]):
+        b = path[s]
+        if b < 0:
+            break
+        for a in range(tau.shape[0]):
+            tau[a, b] += amount

@@ -11,7 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from planners.generate import random_polygon_map
 from planners.grid import GridEnv
+from planners.maklink import classic, improved
 from planners.maklink.classic import MaklinkClassicParams
 from planners.maklink.improved import MaklinkParams
 from planners.maklink.kernels import (
@@ -143,16 +145,72 @@ def test_pheromone_update_evaporates_then_deposits_both_ways() -> None:
 
 
 # -- planners through the runner -------------------------------------------------------------
-def test_params_defaults_are_the_papers() -> None:
+def test_params_defaults_and_the_papers_options() -> None:
+    """Defaults keep the paper's experiment except the pheromone mechanism (and the improved
+    colony's β); ``PAPER`` restores seed 003 exactly."""
     p = build_params(MaklinkParams, {})
-    assert (p.ants, p.iterations, p.alpha, p.beta, p.Q) == (20, 100, 1.0, 5.0, 10.0)
+    assert (p.ants, p.iterations, p.alpha, p.beta, p.Q) == (20, 100, 1.0, 3.0, 10.0)
     assert (p.rho0, p.tau0, p.rho_max, p.safety_margin, p.gamma_min) == (0.1, 0.004, 0.5, 1.0, 0.05)
-    assert p.smooth is False
+    assert (p.deposit, p.pheromone_bounds, p.tau_ratio, p.restart_after) == (
+        "best_so_far",
+        True,
+        200.0,
+        25,
+    )
+    assert p.global_factor == "paper" and p.pheromone == "node" and p.smooth is False
+    paper = build_params(MaklinkParams, improved.PAPER)
+    assert (paper.beta, paper.deposit, paper.pheromone_bounds, paper.restart_after) == (
+        5.0,
+        "paper",
+        False,
+        0,
+    )
+    assert paper.global_factor == "paper" and paper.pheromone == "edge"
+    c = build_params(MaklinkClassicParams, classic.PAPER)
+    assert (c.beta, c.deposit, c.pheromone_bounds, c.restart_after) == (5.0, "paper", False, 0)
+    assert build_params(MaklinkClassicParams, {}).beta == 5.0
     with pytest.raises(InvalidInput) as info:
         build_params(MaklinkClassicParams, {"rho_max": 0.3})
     assert info.value.field == "params.rho_max"
     with pytest.raises(InvalidInput):
         build_params(MaklinkParams, {"rho0": 1.5})
+    with pytest.raises(InvalidInput) as info:
+        build_params(MaklinkParams, {"deposit": "all"})
+    assert info.value.field == "params.deposit"
+
+
+PAPER_OPTIONS = [
+    ("aco_maklink", {"deposit": "paper"}),
+    ("aco_maklink", {"pheromone": "edge"}),
+    ("aco_maklink", {"pheromone": "edge", "deposit": "rank"}),
+    ("aco_maklink", {"deposit": "iteration_best"}),
+    ("aco_maklink", {"deposit": "rank"}),
+    ("aco_maklink", {"pheromone_bounds": False}),
+    ("aco_maklink", {"restart_after": 0}),
+    ("aco_maklink", {"beta": 5.0}),
+    ("aco_maklink", {"global_factor": "goal"}),
+    ("aco_maklink", dict(improved.PAPER)),
+    ("aco_maklink_classic", {"deposit": "paper"}),
+    ("aco_maklink_classic", dict(classic.PAPER)),
+]
+
+
+@pytest.mark.parametrize(("name", "params"), PAPER_OPTIONS)
+def test_each_paper_option_and_extension_plans(name: str, params: dict[str, object]) -> None:
+    """Every option value runs to a valid path on a generated map, the history is consistent,
+    and the paper's options keep the paper's pheromone rule (no bounds: τ0 start)."""
+    spec = random_polygon_map(3)
+    env = PolygonEnv.from_spec(spec["obstacles"], bounds=spec["bounds"])
+    problem = Problem(env, tuple(spec["start"]), tuple(spec["goal"]))
+    result = run(name, problem, {**params, "iterations": 30}, seed=4, compare_optimal=True)
+    assert result.status is Status.SOLVED, result.message
+    assert result.path is not None and env.path_free(result.path)
+    assert result.length is not None and result.optimal is not None
+    assert result.length >= result.optimal - 1e-9
+    c = result.convergence
+    assert c is not None and c.iterations == 30
+    assert np.nanmin(c.iteration_best) == pytest.approx(result.length)
+    assert [s.name for s in result.stages] == ["walk"]
 
 
 @pytest.mark.parametrize("name", NAMES)
@@ -209,11 +267,34 @@ def test_graph_is_plain_lists_for_drawing() -> None:
     assert len(graph["obstacles"]) == 4
 
 
-def test_smoothing_keeps_the_raw_path() -> None:
+def test_smoothing_is_a_stage_and_the_history_measures_it() -> None:
+    """``smooth`` is the ``smooth`` stage after the ``walk``; ``best_length`` is the shortest
+    smoothed walk so far (= ``length`` at the end), ``best_walk_length`` the shortest walk."""
     result = run("aco_maklink", factory_problem(), {"iterations": 10, "smooth": True}, seed=3)
     assert result.raw is not None and result.length is not None
+    assert [s.name for s in result.stages] == ["walk", "smooth"]
+    walk, smooth = result.stages
+    assert walk.length == pytest.approx(result.raw.length) and smooth.length == result.length
     assert result.length <= result.raw.length + 1e-9
     assert len(result.path) <= len(result.raw.path)  # type: ignore[arg-type]
+    c = result.convergence
+    assert c is not None and c.best_length[-1] == pytest.approx(result.length)
+    assert np.all(c.best_length <= c.best_walk_length + 1e-9)
+    assert c.best_walk_length[-1] == pytest.approx(np.nanmin(c.iteration_best))
+    assert result.best_iteration == c.best_iteration()
+
+
+def test_request_refine_runs_inside_the_colony() -> None:
+    """The request-level ``refine`` stage string-pulls each iteration's best walk (so the
+    history measures it) and ends the stages."""
+    problem = replace(factory_problem(), refine=True)
+    result = run("aco_maklink", problem, {"iterations": 10}, seed=3, compare_optimal=True)
+    assert [s.name for s in result.stages] == ["walk", "refine"]
+    assert result.length is not None and result.optimal is not None
+    assert result.length <= result.stages[0].length + 1e-9
+    assert result.length <= 1.01 * result.optimal
+    assert result.convergence is not None
+    assert result.convergence.best_length[-1] == pytest.approx(result.length)
 
 
 def test_budget_stops_with_a_warning_and_reports_every_iteration() -> None:
@@ -252,31 +333,41 @@ def test_start_in_a_hull_pocket_is_no_valid_path_for_this_model() -> None:
 
 
 # -- the paper's experiment on our reconstruction of its factory -----------------------------
+FACTORY_CONFIGS = {
+    "classic paper": ("aco_maklink_classic", dict(classic.PAPER)),
+    "improved paper": ("aco_maklink", dict(improved.PAPER)),
+    "classic": ("aco_maklink_classic", {}),
+    "improved": ("aco_maklink", {}),
+    "improved smooth": ("aco_maklink", {"smooth": True}),
+}
+
+
 @pytest.fixture(scope="module")
-def factory_runs() -> dict[tuple[str, bool], list[float]]:
+def factory_runs() -> dict[str, list[float]]:
     problem = factory_problem()
-    out: dict[tuple[str, bool], list[float]] = {}
-    for name, smooth in [(NAMES[0], False), (NAMES[1], False), (NAMES[1], True)]:
+    out: dict[str, list[float]] = {}
+    for label, (name, params) in FACTORY_CONFIGS.items():
         lengths = []
         for seed in SEEDS:
-            result = run(name, problem, {"smooth": smooth}, seed=seed)
-            assert result.status is Status.SOLVED and result.length is not None, (name, seed)
+            result = run(name, problem, params, seed=seed)
+            assert result.status is Status.SOLVED and result.length is not None, (label, seed)
             lengths.append(result.length)
-        out[(name, smooth)] = lengths
+        out[label] = lengths
     return out
 
 
-def test_factory_improved_beats_traditional(
-    factory_runs: dict[tuple[str, bool], list[float]],
-) -> None:
-    assert np.mean(factory_runs[(NAMES[1], False)]) < np.mean(factory_runs[(NAMES[0], False)])
+def test_factory_improved_beats_traditional(factory_runs: dict[str, list[float]]) -> None:
+    """Seed 003's Table 1 claim, with the paper's options and with our defaults."""
+    assert np.mean(factory_runs["improved paper"]) < np.mean(factory_runs["classic paper"])
+    assert np.mean(factory_runs["improved"]) < np.mean(factory_runs["classic"])
 
 
 def test_factory_improved_is_near_optimal(
-    factory_runs: dict[tuple[str, bool], list[float]], optimum: float
+    factory_runs: dict[str, list[float]], optimum: float
 ) -> None:
-    assert np.mean(factory_runs[(NAMES[1], False)]) <= 1.10 * optimum
-    assert np.mean(factory_runs[(NAMES[1], True)]) <= 1.02 * optimum
+    assert np.mean(factory_runs["improved"]) <= 1.10 * optimum
+    assert np.mean(factory_runs["improved paper"]) <= 1.10 * optimum
+    assert np.mean(factory_runs["improved smooth"]) <= 1.02 * optimum
     assert min(min(v) for v in factory_runs.values()) >= optimum - 1e-9
 
 
