@@ -247,7 +247,7 @@ class DaskBackend:
         if listener is None:
             return
         try:
-            for iteration, best_length, elapsed_ms in message.get("batch", ()):
-                listener(Progress(int(iteration), best_length, float(elapsed_ms)))
+            for fields in message.get("batch", ()):
+                listener(Progress(*fields))
         except Exception:
             log.exception("progress listener of task %s failed", task_id)

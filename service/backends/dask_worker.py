@@ -5,7 +5,7 @@ Imported by the workers (tasks refer to ``execute`` by module path), so it impor
 
 - Cancel: a ``distributed.Event`` named after the task's key; the budget's stop check asks the
   scheduler at most every ``CANCEL_POLL_S`` (one RPC), so a cancel lands within that time.
-- Progress: batches of ``(iteration, best_length, elapsed_ms)`` sent with
+- Progress: batches of ``Progress`` field tuples sent with
   ``Worker.log_event`` on the task's topic's shared channel, at most one per
   ``PROGRESS_INTERVAL_S``; the client subscribes to the topic (``Client.subscribe_topic``).
 """
@@ -13,6 +13,7 @@ Imported by the workers (tasks refer to ``execute`` by module path), so it impor
 from __future__ import annotations
 
 import asyncio
+import dataclasses
 import os
 import time
 from typing import Any
@@ -70,7 +71,7 @@ def execute(task: AnyTask, key: str) -> AnyResult:
             batch.clear()
 
     def progress(p: Any) -> None:
-        batch.append([p.iteration, p.best_length, p.elapsed_ms])
+        batch.append(list(dataclasses.astuple(p)))  # every field, in order (msgpack-able)
         now = time.monotonic()
         if now - last[0] >= PROGRESS_INTERVAL_S:
             last[0] = now

@@ -1,6 +1,8 @@
-"""Several API replicas on one PostgreSQL store behave as one service: a job submitted to one is
-listed, read, streamed and cancelled through another; an Idempotency-Key holds across them; a
-replica killed mid-job has its jobs finished by another once its lease runs out."""
+"""Several API replicas on one PostgreSQL store and one Dask cluster behave as one service: a job
+submitted to one is listed, read, streamed and cancelled through another; an Idempotency-Key
+holds across them; a replica killed mid-job has its jobs finished by another once its lease runs
+out. The cluster is the documented one: ``python -m service.dask_cluster scheduler`` and
+``… worker`` as processes."""
 
 from __future__ import annotations
 
@@ -26,10 +28,12 @@ REPO = Path(__file__).resolve().parents[2]
 LEASE_S = 1.5
 
 
-def replica_settings(url: str, name: str, **extra: Any) -> Any:
+def replica_settings(url: str, name: str, scheduler: str, **extra: Any) -> Any:
     return make_settings(
         store="postgres",
         postgres_url=url,
+        backend="dask",
+        dask_scheduler=scheduler,
         replica_id=name,
         lease_s=LEASE_S,
         max_queue=256,
@@ -46,10 +50,37 @@ def database(postgres_cluster: str) -> str:
 
 
 @pytest.fixture(scope="module")
-def pair(database: str) -> Iterator[tuple[httpx.Client, httpx.Client]]:
+def dask_cluster(tmp_path_factory: pytest.TempPathFactory) -> Iterator[str]:
+    """A scheduler and one worker process with two single-threaded workers (the README's
+    commands); the scheduler's address."""
+    port = free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    log = (tmp_path_factory.mktemp("dask") / "cluster.log").open("ab")
+    base = [sys.executable, "-m", "service.dask_cluster"]
+    parts = [
+        subprocess.Popen([*base, "scheduler", "--port", str(port)], stdout=log,
+                         stderr=subprocess.STDOUT, start_new_session=True),
+        subprocess.Popen([*base, "worker", address, "--nworkers", "2"], stdout=log,
+                         stderr=subprocess.STDOUT, start_new_session=True),
+    ]  # fmt: skip
+    try:
+        yield address
+    finally:
+        for part in reversed(parts):
+            os.killpg(part.pid, signal.SIGTERM)
+        for part in reversed(parts):
+            try:
+                part.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                os.killpg(part.pid, signal.SIGKILL)
+        log.close()
+
+
+@pytest.fixture(scope="module")
+def pair(database: str, dask_cluster: str) -> Iterator[tuple[httpx.Client, httpx.Client]]:
     with (
-        LiveServer(replica_settings(database, "a")) as a,
-        LiveServer(replica_settings(database, "b")) as b,
+        LiveServer(replica_settings(database, "a", dask_cluster)) as a,
+        LiveServer(replica_settings(database, "b", dask_cluster)) as b,
     ):
         yield a, b
 
@@ -143,16 +174,18 @@ def test_a_job_deleted_through_another_replica_is_gone_everywhere(
 class Replica:
     """``python -m service`` as a replica on the shared store, in its own process group."""
 
-    def __init__(self, url: str, name: str, log: Path) -> None:
+    def __init__(self, url: str, name: str, scheduler: str, log: Path) -> None:
         self.port = free_port()
         env = {
             **os.environ,
             "PLANNER_STORE": "postgres",
             "PLANNER_POSTGRES_URL": url,
+            "PLANNER_BACKEND": "dask",
+            "PLANNER_DASK_SCHEDULER": scheduler,
             "PLANNER_REPLICA_ID": name,
             "PLANNER_LEASE_S": str(LEASE_S),
             "PLANNER_PORT": str(self.port),
-            "PLANNER_WORKERS": "1",
+            "PLANNER_WORKERS": "2",
             "PLANNER_MAX_QUEUE": "256",
             "PLANNER_ACCESS_LOG": "false",
             "PLANNER_LOG_LEVEL": "warning",
@@ -186,13 +219,13 @@ class Replica:
 
 
 def test_sigkill_of_a_replica_mid_job_its_jobs_are_finished_by_another(
-    postgres_cluster: str, tmp_path: Path
+    postgres_cluster: str, dask_cluster: str, tmp_path: Path
 ) -> None:
-    """20 jobs in flight on replica A (one worker, so most are queued), A SIGKILLed: replica B
-    adopts them after A's lease runs out and runs each to completion; none is lost, none is
-    completed twice (writes are fenced by ownership)."""
+    """20 jobs in flight on replica A (two plans at a time on the cluster, so most are queued),
+    A SIGKILLed: replica B adopts them after A's lease runs out and runs each to completion on
+    the same cluster; none is lost, none is completed twice (writes are fenced by ownership)."""
     url = new_database(postgres_cluster)
-    a = Replica(url, "a", tmp_path / "a.log")
+    a = Replica(url, "a", dask_cluster, tmp_path / "a.log")
     try:
         jobs = [submit(a.client, grid_request("astar", seed=i)) for i in range(18)]
         jobs += [submit(a.client, long_request(1.0)) for _ in range(2)]
@@ -200,7 +233,7 @@ def test_sigkill_of_a_replica_mid_job_its_jobs_are_finished_by_another(
     finally:
         a.kill()
     killed_at = time.monotonic()
-    with LiveServer(replica_settings(url, "b")) as b:
+    with LiveServer(replica_settings(url, "b", dask_cluster)) as b:
         done = [wait_for(b, job["id"]) for job in jobs]
         took = time.monotonic() - killed_at
     assert all(job["state"] == "succeeded" for job in done), [j["state"] for j in done]
