@@ -146,7 +146,10 @@ class MapRegistry:
         self._used = 0
 
     def _keep(self, registered: RegisteredMap) -> RegisteredMap:
-        if registered.id not in self._cache and registered.record.bytes <= self.budget:
+        known = self._cache.get(registered.id)
+        if known is not None:
+            return known
+        if registered.record.bytes <= self.budget:
             self._cache[registered.id] = registered
             self._used += registered.record.bytes
             while self._used > self.budget:
@@ -165,10 +168,7 @@ class MapRegistry:
             record, doc = await asyncio.to_thread(record_of, source, self.settings)
         else:
             record, doc = record_of(source, self.settings)
-        known = self._cache.get(record.id)
-        if known is not None:
-            return known, False
-        try:
+        try:  # always the store: another replica may have deleted what this one remembers
             stored, created = await self.store.put_map(record, max_maps=self.settings.max_maps)
         except MapLimitReached:
             raise ProblemError(
@@ -196,9 +196,7 @@ class MapRegistry:
         return self._keep(RegisteredMap(record.id, record.kind, doc, record))
 
     async def record(self, map_id: str) -> MapRecord:
-        known = self._cache.get(map_id)
-        if known is not None:
-            return known.record
+        """The stored record (``GET /v1/maps/{id}`` asks the store, not the cache)."""
         record = None if len(map_id) > 128 else await self.store.get_map(map_id)
         if record is None:
             raise not_found(map_id)
