@@ -1,12 +1,15 @@
 """SQLite job store (standard library): one file, WAL journal, jobs survive a restart.
 
-Strategy: one connection owned by one dedicated thread; every call is a short transaction
-submitted to that thread, so the event loop never waits on the disk and writes are serialised
-without locks of our own. ``synchronous=NORMAL`` in WAL mode makes a commit durable against a
-crash or SIGKILL of the service (the WAL is written before the commit returns); only an OS
-crash or power cut can lose the last transactions. ``PLANNER_DB_SYNC=full`` (the
-``synchronous`` argument) fsyncs the WAL on every commit: an accepted job (202) then survives
-a power cut too, at the cost of one fsync per write (docs/operations.md has the figures).
+Strategy: one connection owned by one dedicated thread, so the event loop never waits on the
+disk and writes are serialised. Calls are group-committed: whatever the loop queued while the
+thread was busy runs as one transaction (a savepoint per call) with one commit and one wake-up
+of the loop, and every caller hears back only after that commit (a job is still stored before
+its 202, its result before it is reported done). ``synchronous=NORMAL`` in WAL mode makes a
+commit durable against a crash or SIGKILL of the service (the WAL is written before the commit
+returns); only an OS crash or power cut can lose the last transactions. ``PLANNER_DB_SYNC=full``
+(the ``synchronous`` argument) fsyncs the WAL on every commit: an accepted job (202) then
+survives a power cut too, at the cost of one fsync per write (docs/operations.md has the
+figures; a group commit shares that fsync among the calls it holds).
 The file, its WAL and shared-memory files are created 0600, a new folder 0700.
 """
 
@@ -16,6 +19,7 @@ import asyncio
 import json
 import os
 import sqlite3
+import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
@@ -109,6 +113,17 @@ def _loads(text: str | None) -> dict[str, Any] | None:
     return None if text is None else dict(json.loads(text))
 
 
+def _deliver(answers: list[tuple[asyncio.Future[Any], Any, BaseException | None]]) -> None:
+    """On the loop: resolve the futures of one drained batch (skipping abandoned ones)."""
+    for future, value, exc in answers:
+        if future.done():
+            continue
+        if exc is not None:
+            future.set_exception(exc)
+        else:
+            future.set_result(value)
+
+
 def _record(row: tuple[Any, ...]) -> JobRecord:
     return JobRecord(
         seq=row[0],
@@ -152,14 +167,78 @@ class SqliteJobStore(JobStore, MapStore):
         self.synchronous = synchronous.upper()
         self._thread: ThreadPoolExecutor | None = None
         self._db: sqlite3.Connection | None = None
+        # Calls waiting for the next group commit, and whether a drain is scheduled on the
+        # thread (both touched by the loop and by the thread, under the lock).
+        self._pending: list[tuple[Callable[[sqlite3.Connection], Any], Any, bool]] = []
+        self._draining = False
+        self._lock = threading.Lock()
 
     # -- plumbing -------------------------------------------------------------------------
 
-    async def _call(self, fn: Callable[[sqlite3.Connection], T]) -> T:
+    async def _call(self, fn: Callable[[sqlite3.Connection], T], *, alone: bool = False) -> T:
+        """Run ``fn`` on the store's thread inside the next group commit (``alone``: in no
+        transaction of ours, for a function that opens its own); its answer (or exception)
+        arrives only after that commit, so nothing is reported stored before it is."""
         if self._thread is None or self._db is None:
             raise RuntimeError("job store is not open")
-        db = self._db
-        return await asyncio.get_running_loop().run_in_executor(self._thread, fn, db)
+        loop = asyncio.get_running_loop()
+        future: asyncio.Future[T] = loop.create_future()
+        with self._lock:
+            self._pending.append((fn, future, alone))
+            schedule = not self._draining
+            self._draining = True
+        if schedule:
+            self._thread.submit(self._drain, self._db, loop)
+        return await future
+
+    def _drain(self, db: sqlite3.Connection, loop: asyncio.AbstractEventLoop) -> None:
+        """On the store's thread: run everything queued so far as one transaction (a savepoint
+        per call, so one failing call does not undo the others), commit once, then hand all the
+        answers back to the loop in one wake-up. Repeats until nothing is queued."""
+        while True:
+            with self._lock:
+                batch, self._pending = self._pending, []
+                if not batch:
+                    self._draining = False
+                    return
+            answers: list[tuple[asyncio.Future[Any], Any, BaseException | None]] = []
+            group: list[tuple[Callable[[sqlite3.Connection], Any], Any]] = []
+            for fn, fut, alone in batch:  # in submission order
+                if not alone:
+                    group.append((fn, fut))
+                    continue
+                if group:
+                    answers += self._group_commit(db, group)
+                    group = []
+                try:
+                    answers.append((fut, fn(db), None))
+                except Exception as exc:
+                    answers.append((fut, None, exc))
+            if group:
+                answers += self._group_commit(db, group)
+            loop.call_soon_threadsafe(_deliver, answers)
+
+    @staticmethod
+    def _group_commit(
+        db: sqlite3.Connection, group: list[tuple[Callable[[sqlite3.Connection], Any], Any]]
+    ) -> list[tuple[asyncio.Future[Any], Any, BaseException | None]]:
+        answers: list[tuple[asyncio.Future[Any], Any, BaseException | None]] = []
+        try:
+            db.execute("BEGIN IMMEDIATE")
+            for fn, fut in group:
+                db.execute("SAVEPOINT call")
+                try:
+                    answers.append((fut, fn(db), None))
+                except Exception as exc:
+                    db.execute("ROLLBACK TO call")
+                    answers.append((fut, None, exc))
+                db.execute("RELEASE call")
+            db.execute("COMMIT")
+        except sqlite3.Error as exc:  # the transaction itself failed: nothing of it is stored
+            if db.in_transaction:
+                db.execute("ROLLBACK")
+            return [(fut, None, exc) for _, fut in group]
+        return answers
 
     def _connect(self) -> sqlite3.Connection:
         private_dir(self.path.parent)
@@ -329,7 +408,7 @@ class SqliteJobStore(JobStore, MapStore):
                 ).fetchall()
             return [_record(r) for r in rows]
 
-        return await self._call(requeue)
+        return await self._call(requeue, alone=True)
 
     async def purge_expired(self, now: float) -> int:
         finished = ", ".join(f"'{s.value}'" for s in sorted(TERMINAL))
@@ -374,7 +453,7 @@ class SqliteJobStore(JobStore, MapStore):
                 record.seq = int(cur.lastrowid or 0)
             return record, True
 
-        return await self._call(insert)
+        return await self._call(insert, alone=True)  # its own transaction
 
     async def get_map(self, map_id: str) -> MapRecord | None:
         def select(db: sqlite3.Connection) -> MapRecord | None:
@@ -408,4 +487,4 @@ class SqliteJobStore(JobStore, MapStore):
                 cur = db.execute("DELETE FROM maps WHERE id = ?", (map_id,))
                 return "deleted" if cur.rowcount == 1 else "missing"
 
-        return await self._call(delete)
+        return await self._call(delete, alone=True)  # its own transaction

@@ -133,3 +133,36 @@ def test_update_and_delete_report_missing_jobs(where: Location) -> None:
         assert await store.ping()
 
     run(where, scenario)
+
+
+def test_sqlite_group_commit_isolates_a_failing_call_and_commits_the_rest(
+    tmp_path: Path,
+) -> None:
+    """Concurrent calls share one transaction; a call that raises is undone alone, and every
+    answer arrives only after the commit (a fresh connection sees the writes)."""
+    db = tmp_path / "jobs.sqlite3"
+
+    batches: list[int] = []
+
+    async def scenario(store: SqliteJobStore) -> list[Any]:
+        group_commit = store._group_commit
+
+        def counting(conn: sqlite3.Connection, group: list[Any]) -> Any:
+            batches.append(len(group))
+            return group_commit(conn, group)
+
+        store._group_commit = counting  # type: ignore[method-assign]
+        await store.create(job("dup"))
+        calls: list[Awaitable[Any]] = [store.create(job(f"j{i}")) for i in range(20)]
+        calls.insert(7, store.create(job("dup")))  # the id collides: IntegrityError
+        answers = await asyncio.gather(*calls, return_exceptions=True)
+        with sqlite3.connect(db) as conn:  # committed before any answer was delivered
+            assert conn.execute("SELECT count(*) FROM jobs").fetchone() == (21,)
+        return answers
+
+    answers = run(db, scenario)
+    assert isinstance(answers[7], sqlite3.IntegrityError)
+    created = [a for i, a in enumerate(answers) if i != 7]
+    assert all(fresh for _, fresh in created) and len(created) == 20
+    assert run(db, lambda s: s.get("j19")) is not None
+    assert sum(batches) == 22 and len(batches) < 22  # grouped: fewer commits than calls
