@@ -2,9 +2,10 @@
 
 Compares: p50/p99 wall time of ``POST /v1/plan`` (A*, Moving AI random-64-64-10, its longest
 scenario line) against ``planners.runner.run`` on the same problem in this process. The server
-is ``python -m service`` started by this script on a free port with 2 workers; the client is
-``httpx`` over loopback, one request at a time, alternating with one in-process run so that both
-see the same machine load. Target: p50 overhead <= 5 ms.
+is ``python -m service`` started by this script on a free port with 2 workers; two clients over
+loopback, one request at a time, alternating with one in-process run so that all see the same
+machine load: a lean keep-alive socket client (the service's overhead) and ``httpx`` (adds the
+client library's own ~0.8 ms). Target: p50 overhead <= 2 ms (lean client).
 
     python benchmarks/service.py [--requests 500]
 """
@@ -81,30 +82,71 @@ def wait_ready(client: httpx.Client, server: subprocess.Popen[bytes]) -> None:
         time.sleep(0.2)
 
 
+class LeanClient:
+    """A blocking keep-alive HTTP/1.1 client over one socket (TCP_NODELAY): it costs a few
+    tens of microseconds per request, so its time is almost all the service's. httpx costs
+    ~0.8 ms of client CPU per request on this machine, which is the client's, not the
+    service's; both are measured."""
+
+    def __init__(self, port: int) -> None:
+        self.sock = socket.create_connection(("127.0.0.1", port))
+        self.sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+        self.buffer = b""
+
+    def post(self, path: str, body: bytes) -> int:
+        head = (
+            f"POST {path} HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Type: application/json\r\n"
+            f"Content-Length: {len(body)}\r\n\r\n"
+        )
+        self.sock.sendall(head.encode() + body)
+        while b"\r\n\r\n" not in self.buffer:
+            self.buffer += self.sock.recv(65536)
+        header, self.buffer = self.buffer.split(b"\r\n\r\n", 1)
+        lines = header.decode("latin-1").split("\r\n")
+        fields = dict(line.split(":", 1) for line in lines[1:])
+        length = int(next(v for k, v in fields.items() if k.lower() == "content-length"))
+        while len(self.buffer) < length:
+            self.buffer += self.sock.recv(65536)
+        self.buffer = self.buffer[length:]
+        return int(lines[0].split()[1])
+
+    def close(self) -> None:
+        self.sock.close()
+
+
 def measure(
     problem: Problem, body: dict[str, object], n: int, access_log: bool
-) -> tuple[list[float], list[float]]:
-    """Alternate one in-process run and one HTTP request, so both see the same machine load."""
+) -> tuple[list[float], list[float], list[float]]:
+    """Alternate one in-process run, one lean-client request and one httpx request, so all
+    three see the same machine load."""
     server, port = start_server(access_log)
     try:
         with httpx.Client(base_url=f"http://127.0.0.1:{port}", timeout=30) as client:
             warm_up()
             wait_ready(client, server)
+            lean = LeanClient(port)
             payload = json.dumps(body).encode()
             headers = {"content-type": "application/json"}
             local: list[float] = []
             remote: list[float] = []
+            remote_httpx: list[float] = []
             for i in range(n + 20):  # the first 20 rounds warm caches and connections
                 t0 = time.perf_counter()
                 run("astar", problem, seed=0)
                 t1 = time.perf_counter()
-                r = client.post("/v1/plan", content=payload, headers=headers)
+                status = lean.post("/v1/plan", payload)
                 t2 = time.perf_counter()
+                r = client.post("/v1/plan", content=payload, headers=headers)
+                t3 = time.perf_counter()
                 r.raise_for_status()
+                if status != 200:
+                    raise RuntimeError(f"POST /v1/plan answered {status}")
                 if i >= 20:
                     local.append((t1 - t0) * 1000)
                     remote.append((t2 - t1) * 1000)
-            return local, remote
+                    remote_httpx.append((t3 - t2) * 1000)
+            lean.close()
+            return local, remote, remote_httpx
     finally:
         server.terminate()
         server.wait(timeout=30)
@@ -129,14 +171,16 @@ def main() -> None:
     result = run("astar", problem, seed=0)
     print(f"A* length {result.length:.6f}")
     (ROOT / ".bench").mkdir(exist_ok=True)
-    local, remote = measure(problem, body, args.requests, args.access_log)
+    local, remote, remote_httpx = measure(problem, body, args.requests, args.access_log)
     p50_l, p99_l = statistics.median(local), percentile(local, 99)
-    p50_r, p99_r = statistics.median(remote), percentile(remote, 99)
-    print(f"in-process planners.runner.run : p50 {p50_l:7.3f} ms   p99 {p99_l:7.3f} ms")
-    print(f"POST /v1/plan over loopback    : p50 {p50_r:7.3f} ms   p99 {p99_r:7.3f} ms")
-    overhead = p50_r - p50_l
-    verdict = "meets" if overhead <= 5.0 else "MISSES"
-    print(f"p50 overhead {overhead:.3f} ms (ratio {p50_r / p50_l:.2f}x); {verdict} the 5 ms target")
+    print(f"in-process planners.runner.run  : p50 {p50_l:7.3f} ms   p99 {p99_l:7.3f} ms")
+    for name, samples in (("lean client", remote), ("httpx", remote_httpx)):
+        p50_r, p99_r = statistics.median(samples), percentile(samples, 99)
+        print(f"POST /v1/plan, {name:<16}: p50 {p50_r:7.3f} ms   p99 {p99_r:7.3f} ms   "
+              f"p50 overhead {p50_r - p50_l:.3f} ms (ratio {p50_r / p50_l:.2f}x)")  # fmt: skip
+    overhead = statistics.median(remote) - p50_l
+    verdict = "meets" if overhead <= 2.0 else "MISSES"
+    print(f"service p50 overhead (lean client) {overhead:.3f} ms; {verdict} the 2 ms target")
 
 
 if __name__ == "__main__":
