@@ -15,7 +15,7 @@ from fastapi.openapi.docs import (
     get_swagger_ui_html,
     get_swagger_ui_oauth2_redirect_html,
 )
-from starlette.responses import FileResponse, HTMLResponse
+from starlette.responses import FileResponse, HTMLResponse, RedirectResponse
 from starlette.staticfiles import StaticFiles
 
 STATIC_DIR = Path(__file__).resolve().parent.parent / "static"
@@ -45,6 +45,12 @@ def static_files() -> StaticFiles:
 async def playground() -> FileResponse:
     """The playground: pick or draw a map, run planners side by side, compare."""
     return FileResponse(STATIC_DIR / "index.html", media_type="text/html")
+
+
+@router.get("/ui")
+async def playground_alias() -> RedirectResponse:
+    """``/ui`` is where some look for it: the playground is at ``/``."""
+    return RedirectResponse("/", status_code=308)
 
 
 @router.get("/docs")

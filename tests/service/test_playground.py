@@ -85,6 +85,8 @@ def test_the_page_and_its_files_are_served(roomy: httpx.Client) -> None:
         .startswith(("text/javascript", "application/javascript"))
     )
     assert roomy.get("/static/nope.js").status_code == 404
+    alias = roomy.get("/ui", follow_redirects=False)
+    assert alias.status_code == 308 and alias.headers["location"] == "/"
 
 
 def test_the_page_names_no_outside_host() -> None:
