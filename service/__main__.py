@@ -8,7 +8,9 @@ from types import FrameType
 
 import uvicorn
 
+from service import logs
 from service.app import create_app
+from service.connections import BACKLOG, connection_cap, protocol_class
 from service.settings import Settings
 
 
@@ -20,8 +22,10 @@ def _exit_after_graceful_shutdown(signum: int, frame: FrameType | None) -> None:
 
 def main() -> None:
     settings = Settings()
+    logs.configure(settings.log_level, settings.log_format)
     signal.signal(signal.SIGTERM, _exit_after_graceful_shutdown)
     app = create_app(settings)
+    cap = connection_cap(settings.max_connections, settings.workers)
     # Everything imported and built so far lives as long as the process: keep it out of the
     # cyclic GC's full collections (each walked ~116k objects, a ~60 ms pause under load).
     gc.collect()
@@ -32,8 +36,12 @@ def main() -> None:
             host=settings.host,
             port=settings.port,
             log_level=settings.log_level,
-            access_log=settings.access_log,
+            log_config=None,  # service.logs configured the handlers (text or JSON)
+            access_log=False,  # service.edge writes one line per request, with its latency
             timeout_graceful_shutdown=10,
+            timeout_keep_alive=settings.keep_alive_s,
+            http=protocol_class(settings.header_timeout_s, cap),
+            backlog=BACKLOG,
         )
     except KeyboardInterrupt:  # Ctrl+C, re-raised by uvicorn after its graceful shutdown
         pass

@@ -13,6 +13,7 @@ from collections.abc import AsyncIterator
 from typing import Any
 
 from fastapi import FastAPI
+from fastapi.middleware.cors import CORSMiddleware
 from fastapi.openapi.utils import get_openapi
 from fastapi.routing import APIRoute
 
@@ -20,8 +21,11 @@ from schemas import examples
 from service import errors
 from service.backends.local import LocalBackend
 from service.compression import GunzipRequest
+from service.edge import Edge
 from service.errors import PROBLEM_JSON
 from service.jobs import start_jobs
+from service.metrics import Metrics
+from service.metrics import router as metrics_router
 from service.middleware import BodyLimit, CatchAll
 from service.routes import algorithms, batch, health, jobs, mapf, maps, matrix, plan, ui
 from service.settings import Settings
@@ -83,11 +87,36 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(maps.router)
     app.include_router(batch.router)
     app.include_router(ui.router)
+    app.include_router(metrics_router)
     app.mount(ui.STATIC_URL, ui.static_files(), name="static")
     app.add_middleware(plan.PlanFastPath)  # POST /v1/plan without FastAPI's routing costs
     app.add_middleware(GunzipRequest, max_body_bytes=settings.max_body_bytes)  # gzip bodies
-    app.add_middleware(BodyLimit, max_body_bytes=settings.max_body_bytes)
-    app.add_middleware(CatchAll)  # added last = outermost
+    app.add_middleware(
+        BodyLimit, max_body_bytes=settings.max_body_bytes, body_timeout_s=settings.body_timeout_s
+    )
+    origins = [o.strip() for o in settings.cors_origins.split(",") if o.strip()]
+    if origins:  # none by default: browsers on other sites get no CORS headers at all
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=origins,
+            allow_methods=["GET", "POST", "DELETE"],
+            allow_headers=[
+                "Authorization",
+                "X-API-Key",
+                "Content-Type",
+                "Idempotency-Key",
+                "X-Request-ID",
+                "If-None-Match",
+                "Content-Encoding",
+            ],
+            expose_headers=["Location", "Retry-After", "X-Request-ID", "ETag"],
+            max_age=600,
+        )
+    app.add_middleware(CatchAll)
+    # outermost: request id, Host, API keys and rate limit, metrics, access log (issue 12)
+    app.state.metrics = metrics = Metrics()
+    metrics.live.app_state = app.state
+    app.add_middleware(Edge, settings=settings, metrics=metrics)
     app.openapi = lambda: _openapi(app)  # type: ignore[method-assign]
     return app
 
@@ -120,6 +149,7 @@ def _openapi(app: FastAPI) -> dict[str, Any]:
                     if str(status)[0] in "45" and "application/json" in content:
                         content[PROBLEM_JSON] = content.pop("application/json")
         _add_examples(schema)
+        _add_security(schema)
         app.openapi_schema = schema
     return app.openapi_schema
 
@@ -160,3 +190,35 @@ def _add_examples(schema: dict[str, Any]) -> None:
                 content = responses.get(status, {}).get("content", {}).get("application/json")
                 if content is not None:
                     content["example"] = value
+
+
+SECURITY_SCHEMES = {
+    "bearerKey": {
+        "type": "http",
+        "scheme": "bearer",
+        "description": "An API key as a bearer token (when PLANNER_API_KEYS is set).",
+    },
+    "headerKey": {"type": "apiKey", "in": "header", "name": "X-API-Key"},
+}
+
+
+def _add_security(schema: dict[str, Any]) -> None:
+    """Every /v1 operation takes an API key, as a bearer token or an X-API-Key header; 401
+    without one when keys are configured (a service without keys ignores them)."""
+    schema.setdefault("components", {})["securitySchemes"] = SECURITY_SCHEMES
+    unauthenticated = {
+        "description": "UNAUTHENTICATED: no or an unknown API key (WWW-Authenticate says how).",
+        "content": {PROBLEM_JSON: {"schema": {"$ref": "#/components/schemas/ProblemDetails"}}},
+    }
+    limited = {
+        "description": "RATE_LIMITED: this key's request rate or its queued jobs are over "
+        "the limit; retry after Retry-After seconds.",
+        "content": {PROBLEM_JSON: {"schema": {"$ref": "#/components/schemas/ProblemDetails"}}},
+    }
+    for name, path in schema.get("paths", {}).items():
+        if not name.startswith("/v1"):
+            continue
+        for operation in path.values():
+            operation["security"] = [{"bearerKey": []}, {"headerKey": []}]
+            operation.setdefault("responses", {}).setdefault("401", unauthenticated)
+            operation["responses"].setdefault("429", limited)

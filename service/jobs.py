@@ -153,6 +153,8 @@ class JobManager:
         self._running: dict[str, asyncio.Task[None]] = {}
         self._sweeper: asyncio.Task[None] | None = None
         self._mean_run_s = 1.0  # running mean of job run times, for Retry-After
+        self.max_per_owner: int | None = None  # queued or running jobs one API key may hold
+        self.metrics: Any = None  # service.metrics.Metrics, when the app has one
         self._closing = False
         # Replicas (a store shared by several API processes): lease renewal and adoption of
         # dead replicas' jobs, the notification listener, SSE subscribers of other replicas'
@@ -243,18 +245,33 @@ class JobManager:
         *,
         parsed: Any = None,
         idempotency_key: str | None = None,
+        owner: str | None = None,
     ) -> tuple[JobRecord, bool]:
         """Validate, admit and store a job before it may run; returns (job, created).
 
         With an ``idempotency_key`` already used for the same request, the earlier job is
-        returned with ``created=False``; used for a different request → 422.
+        returned with ``created=False``; used for a different request → 422. Keys are per
+        ``owner`` (the API key's name): one key never sees another's jobs.
         """
         digest = request_digest(request)
         if idempotency_key is not None:
+            if owner is not None:
+                idempotency_key = f"{owner}\x1f{idempotency_key}"
             earlier = await self._by_key(idempotency_key)
             if earlier is not None:
                 return self._check_replay(earlier, digest), False
         self._admit()
+        if owner is not None and self.max_per_owner is not None:
+            held = sum(1 for live in self._live.values() if live.record.owner == owner)
+            if held >= self.max_per_owner:
+                raise ProblemError(
+                    429,
+                    "RATE_LIMITED",
+                    "Too many jobs",
+                    f"This key has {held} queued or running jobs (limit {self.max_per_owner}, "
+                    "PLANNER_MAX_QUEUED_JOBS_PER_KEY); retry when some have finished.",
+                    headers={"Retry-After": str(self.retry_after_s())},
+                )
         job_id = str(uuid.uuid4())
         record = JobRecord(
             id=job_id,
@@ -262,6 +279,7 @@ class JobManager:
             request=request,
             request_hash=digest,
             idempotency_key=idempotency_key,
+            owner=owner,
         )
         task = await self.codec.task(job_id, request, parsed)  # 422 if invalid or over a limit
         self._admitting += 1  # holds its queue place while the store writes
@@ -602,6 +620,13 @@ class JobManager:
         record.finished_at = now
         record.expires_at = now + self.job_ttl_s
         record.result, record.error = result, error
+        if self.metrics is not None:
+            self.metrics.jobs_finished.labels(state.value).inc()
+            status = "SOLVED" if state is JobState.SUCCEEDED else str((error or {}).get("code"))
+            planning = (result or {}).get("planning_time_ms")
+            self.metrics.observe_plan(
+                record.algorithm, status, planning if isinstance(planning, float) else None
+            )
         await self._save(live)  # stored before it leaves memory: GET never sees a gap
         if self._live.get(record.id) is live:
             del self._live[record.id]
@@ -610,22 +635,40 @@ class JobManager:
 
     # -- queries and commands -------------------------------------------------------------
 
-    async def get(self, job_id: str) -> JobRecord | None:
+    def live_counts(self) -> dict[str, int]:
+        """Live jobs (queued or running in this process) by state, for metrics."""
+        counts = {JobState.QUEUED.value: 0, JobState.RUNNING.value: 0}
+        for live in self._live.values():
+            name = live.record.state.value
+            counts[name] = counts.get(name, 0) + 1
+        return counts
+
+    async def get(self, job_id: str, owner: str | None = None) -> JobRecord | None:
+        """The job, or None if unknown, expired or (with an ``owner``) another key's."""
         live = self._live.get(job_id)
-        if live is not None:
-            return live.record
-        return await self.store.get(job_id)
+        record = live.record if live is not None else await self.store.get(job_id)
+        if record is not None and owner is not None and record.owner != owner:
+            return None
+        return record
 
     async def page(
-        self, *, limit: int, cursor: str | None = None, state: JobState | None = None
+        self,
+        *,
+        limit: int,
+        cursor: str | None = None,
+        state: JobState | None = None,
+        owner: str | None = None,
     ) -> Page:
-        page = await self.store.page(limit=limit, cursor=cursor, state=state)
+        page = await self.store.page(limit=limit, cursor=cursor, state=state, owner=owner)
         fresh = [self._live[r.id].record if r.id in self._live else r for r in page.items]
         return Page(fresh, page.next_cursor)
 
-    async def cancel(self, job_id: str) -> JobRecord | None:
+    async def cancel(self, job_id: str, owner: str | None = None) -> JobRecord | None:
         """Best-effort, idempotent: queued → cancelled now; running → the stop flag is set.
-        A job another replica runs is flagged in the store and that replica told."""
+        A job another replica runs is flagged in the store and that replica told. With an
+        ``owner`` (API key), another key's job is None (404)."""
+        if owner is not None and await self.get(job_id, owner) is None:
+            return None
         live = self._live.get(job_id)
         if live is None:
             return await self.store.request_cancel(job_id)
@@ -642,8 +685,10 @@ class JobManager:
             await self._save(live)
         return record
 
-    async def delete(self, job_id: str) -> bool:
+    async def delete(self, job_id: str, owner: str | None = None) -> bool:
         """Cancel if live, then forget the job."""
+        if owner is not None and await self.get(job_id, owner) is None:
+            return False
         live = self._live.pop(job_id, None)
         if live is not None:
             live.deleted = True
@@ -804,7 +849,7 @@ def open_store(settings: Settings) -> JobStore:
 
         replica = settings.replica_id or f"{socket.gethostname()}:{settings.port}"
         return PostgresJobStore(settings.postgres_url, replica=replica, lease_s=settings.lease_s)
-    return SqliteJobStore(settings.db)
+    return SqliteJobStore(settings.db, synchronous=settings.db_sync)
 
 
 async def start_jobs(app: FastAPI, stack: contextlib.AsyncExitStack) -> JobManager:
@@ -831,6 +876,8 @@ async def start_jobs(app: FastAPI, stack: contextlib.AsyncExitStack) -> JobManag
         job_ttl_s=settings.job_ttl_s,
         hard_cap_grace_s=settings.hard_cap_grace_s,
     )
+    manager.max_per_owner = settings.max_queued_jobs_per_key
+    manager.metrics = getattr(app.state, "metrics", None)
     await manager.start()
     stack.push_async_callback(manager.close)
     app.state.job_store = store

@@ -9,6 +9,7 @@ problem+json ``INTERNAL`` without a traceback (the traceback goes to the log).
 
 from __future__ import annotations
 
+import asyncio
 import logging
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
@@ -40,10 +41,21 @@ def too_large(limit: int) -> ProblemError:
     )
 
 
+def request_timeout(seconds: float) -> ProblemError:
+    return ProblemError(
+        408,
+        "REQUEST_TIMEOUT",
+        "Request timeout",
+        f"The client sent no body data for {seconds:g} s (PLANNER_BODY_TIMEOUT_S).",
+        headers={"Connection": "close"},
+    )
+
+
 class BodyLimit:
-    def __init__(self, app: ASGIApp, max_body_bytes: int) -> None:
+    def __init__(self, app: ASGIApp, max_body_bytes: int, body_timeout_s: float = 30.0) -> None:
         self.app = app
         self.limit = max_body_bytes
+        self.body_timeout_s = body_timeout_s
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -62,7 +74,12 @@ class BodyLimit:
         chunks: list[bytes] = []
         size = 0
         while True:
-            message = await receive()
+            try:  # a slow client (a trickled or stalled body) is cut off
+                async with asyncio.timeout(self.body_timeout_s):
+                    message = await receive()
+            except TimeoutError:
+                await _send_problem(send, request_timeout(self.body_timeout_s), path)
+                return
             if message["type"] != "http.request":  # disconnect before the body was complete
                 return
             chunk = message.get("body", b"")
@@ -74,6 +91,7 @@ class BodyLimit:
             if not message.get("more_body", False):
                 break
         body = chunks[0] if len(chunks) == 1 else b"".join(chunks)
+        chunks.clear()  # one copy of a large body, not two, while the app runs
         replayed = False
 
         async def replay() -> Message:

@@ -26,9 +26,10 @@ from schemas.batch import BatchRequestBase, batch_request_adapter
 from schemas.mapf import MapfRequestBase, mapf_request_adapter
 from schemas.requests import RequestBase, plan_request_adapter
 from service.backends.local import LocalBackend, WorkerLost
-from service.convert import failure_members, map_size, result_to_wire, to_task
+from service.convert import failure_members, limit_exceeded, map_size, result_to_wire, to_task
 from service.errors import ProblemError, field_error, from_status, from_validation_errors
 from service.maps import resolve_map
+from service.precheck import oversize
 from service.settings import Settings
 from service.worker import AnyResult, AnyTask
 
@@ -67,6 +68,21 @@ async def read_job_request(request: Request) -> RequestBase | MapfRequestBase | 
     return body
 
 
+def _checked_parse(adapter: TypeAdapter[Any], body: bytes, app_state: Any) -> Any:
+    """A large body: its arrays pre-counted in bounded memory (``service.precheck``), then
+    parsed. Over a limit is LIMIT_EXCEEDED before a single object is built."""
+    settings: Settings = app_state.settings
+    breach = oversize(
+        body,
+        max_vertices=settings.max_vertices,
+        max_polygons=settings.max_polygons,
+        max_cells=settings.max_grid_cells,
+    )
+    if breach is not None:
+        raise limit_exceeded(*breach)
+    return adapter.validate_json(body)
+
+
 async def read_request(request: Request, adapter: TypeAdapter[Any] | None) -> Any:
     """The request body validated by ``adapter`` in one pass (pydantic's JSON parser); None
     chooses by the body (jobs).
@@ -79,9 +95,13 @@ async def read_request(request: Request, adapter: TypeAdapter[Any] | None) -> An
     content_type = request.headers.get("content-type", "application/json")
     media = content_type.split(";", 1)[0].strip().lower()
     if not (media == "application/json" or media.endswith("+json")):
-        raise _not_json(
+        raise ProblemError(
+            415,
+            "UNSUPPORTED_MEDIA_TYPE",
+            "Unsupported media type",
             "The request body must be JSON sent with Content-Type: application/json "
-            f"(got {media!r})."
+            f"(got {media!r}).",
+            headers={"Accept": "application/json"},
         )
     encoding = request.headers.get("content-encoding", "identity").strip().lower()
     if encoding not in ("", "identity"):
@@ -100,7 +120,7 @@ async def read_request(request: Request, adapter: TypeAdapter[Any] | None) -> An
         adapter = _job_adapter(body)
     try:
         if len(body) > OFF_LOOP_BODY_BYTES:
-            return await asyncio.to_thread(adapter.validate_json, body)
+            return await asyncio.to_thread(_checked_parse, adapter, body, request.app.state)
         return adapter.validate_json(body)
     except ValidationError as exc:
         raise from_validation_errors(exc.errors(include_url=False)) from None
@@ -132,9 +152,17 @@ async def plan_now(app_state: Any, request: RequestBase) -> dict[str, Any]:
         task = await asyncio.to_thread(to_task, request, settings, time_cap_s=cap)
     else:
         task = to_task(request, settings, time_cap_s=cap, registered=registered)
-    result = await run_now(app_state, task)
+    metrics = getattr(app_state, "metrics", None)
+    try:
+        result = await run_now(app_state, task)
+    except ProblemError as exc:  # TIMEOUT past the hard cap, OVERLOADED, WORKER_LOST
+        if metrics is not None:
+            metrics.observe_plan(task.algorithm, exc.code, None)
+        raise
     if not isinstance(result, PlanResult):
         raise TypeError("a plan task answered a MAPF result")
+    if metrics is not None:
+        metrics.observe_plan(task.algorithm, result.status.value, result.planning_time_ms)
     wire = result_to_wire(result, include_field=request.include_field)
     if result.status is not Status.SOLVED or result.path is None:
         detail = result.message or describe_status(result.status, request)

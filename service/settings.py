@@ -6,6 +6,7 @@ time. Every limit the API enforces lives here and is published by ``GET /v1/algo
 
 from __future__ import annotations
 
+import math
 import os
 from typing import Literal
 
@@ -13,12 +14,35 @@ from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
 
-def available_cpus() -> int:
-    """CPUs this process may run on (container CPU sets included)."""
+def cgroup_cpu_limit(root: str = "/sys/fs/cgroup") -> float | None:
+    """CPUs the container's CPU quota allows (cgroup v2 ``cpu.max``, v1 ``cfs_quota_us``);
+    None when there is no quota."""
     try:
-        return max(1, len(os.sched_getaffinity(0)))
+        quota, period = open(f"{root}/cpu.max").read().split()[:2]
+        if quota == "max":
+            return None
+        return int(quota) / int(period)
+    except (OSError, ValueError):
+        pass
+    try:
+        quota_us = int(open(f"{root}/cpu/cpu.cfs_quota_us").read())
+        period_us = int(open(f"{root}/cpu/cpu.cfs_period_us").read())
+    except (OSError, ValueError):
+        return None
+    return quota_us / period_us if quota_us > 0 and period_us > 0 else None
+
+
+def available_cpus() -> int:
+    """CPUs this process may use: its affinity (container CPU sets included), capped by the
+    cgroup CPU quota rounded up (``--cpus 2`` on a 64-core node: 2)."""
+    try:
+        cpus = max(1, len(os.sched_getaffinity(0)))
     except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
+        cpus = max(1, os.cpu_count() or 1)
+    quota = cgroup_cpu_limit()
+    if quota is not None:
+        cpus = min(cpus, max(1, math.ceil(quota)))
+    return cpus
 
 
 class Settings(BaseSettings):
@@ -122,3 +146,48 @@ class Settings(BaseSettings):
     )
     max_maps: int = Field(default=1000, ge=1, description="Registered maps the store holds.")
     max_batch_items: int = Field(default=1000, ge=1, description="Items of one batch.")
+
+    # -- security, limits per client, operations (issue 12) -------------------------------
+    api_keys: str = Field(
+        default="",
+        repr=False,
+        description="Comma-separated API keys; set, every /v1 call needs one (Bearer or "
+        "X-API-Key). Empty with no keys file: the service is open.",
+    )
+    api_keys_file: str | None = Field(
+        default=None,
+        description="File of API keys, one per line: a plain key, or 'name:sha256:<hex>' (the "
+        "key's SHA-256); '#' starts a comment.",
+    )
+    rate_limit_per_s: float = Field(
+        default=100.0, ge=0, description="Requests per second per key (0: no limit)."
+    )
+    rate_limit_burst: int = Field(default=200, ge=1, description="Burst above the rate per key.")
+    max_queued_jobs_per_key: int = Field(
+        default=64, ge=1, description="Queued or running jobs one key may hold; then 429."
+    )
+    allowed_hosts: str = Field(
+        default="*", description="Comma-separated Host names served ('*' any); others 400."
+    )
+    cors_origins: str = Field(
+        default="", description="Comma-separated origins allowed cross-site ('' none)."
+    )
+    log_format: Literal["text", "json"] = Field(default="text", description="Log line format.")
+    max_connections: int = Field(
+        default=1000,
+        ge=8,
+        description="Open connections at once (capped below the fd limit); then the oldest "
+        "idle connection is closed, or a new one gets 503.",
+    )
+    header_timeout_s: float = Field(
+        default=10.0, gt=0, description="Seconds a client has to send its request headers (408)."
+    )
+    body_timeout_s: float = Field(
+        default=30.0, gt=0, description="Seconds a client may pause while sending a body (408)."
+    )
+    keep_alive_s: int = Field(default=5, ge=1, description="Idle keep-alive connection seconds.")
+    db_sync: Literal["normal", "full"] = Field(
+        default="normal",
+        description="SQLite synchronous mode: normal (WAL; survives a crash of the service, "
+        "a power cut may lose the last commits) or full (fsync per commit).",
+    )

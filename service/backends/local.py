@@ -199,6 +199,11 @@ class LocalBackend:
         return generation is not None and not self._closed and not generation.broken()
 
     @property
+    def rebuilds(self) -> int:
+        """Times the pool was replaced after a worker died (or was reaped)."""
+        return max(0, self._count - 1)
+
+    @property
     def pids(self) -> list[int]:
         generation = self._generation
         if generation is None:

@@ -14,6 +14,7 @@ from starlette.responses import Response
 
 from schemas.jobs import Job, JobPage, JobStateName
 from schemas.problems import ProblemDetails
+from service.edge import owner_of
 from service.errors import PROBLEM_JSON, ProblemError, field_error
 from service.jobs import JobManager
 from service.planning import read_job_request
@@ -77,8 +78,9 @@ def not_found(job_id: str) -> ProblemError:
     )
 
 
-async def existing_job(job_id: JobId, manager: Manager) -> JobRecord:
-    record = None if len(job_id) > MAX_JOB_ID else await manager.get(job_id)
+async def existing_job(job_id: JobId, manager: Manager, request: Request) -> JobRecord:
+    owner = owner_of(request.scope)  # another key's job is 404, like an unknown one
+    record = None if len(job_id) > MAX_JOB_ID else await manager.get(job_id, owner)
     if record is None:
         raise not_found(job_id)
     return record
@@ -143,7 +145,10 @@ async def submit_job(
     """Store a plan (or MAPF) request as a job and queue it; 202 with the job and its Location."""
     body = await read_job_request(request)  # the same strict parsers as /v1/plan and /v1/mapf
     record, created = await manager.submit(
-        body.model_dump(mode="json"), parsed=body, idempotency_key=idempotency_key
+        body.model_dump(mode="json"),
+        parsed=body,
+        idempotency_key=idempotency_key,
+        owner=owner_of(request.scope),
     )
     headers = {"Location": f"/v1/jobs/{record.id}"}
     if not created:
@@ -160,6 +165,7 @@ async def submit_job(
 )
 async def list_jobs(
     manager: Manager,
+    request: Request,
     limit: Annotated[int, Query(ge=1, le=500, description="Jobs per page.")] = 50,
     cursor: Annotated[
         str | None, Query(pattern=r"^\d{1,19}$", description="next_cursor of the last page.")
@@ -177,7 +183,10 @@ async def list_jobs(
             errors=[field_error("query.cursor", message, "value_error")],
         )
     page = await manager.page(
-        limit=limit, cursor=cursor, state=None if state is None else JobState(state)
+        limit=limit,
+        cursor=cursor,
+        state=None if state is None else JobState(state),
+        owner=owner_of(request.scope),
     )
     body = {"items": [summary(r) for r in page.items], "next_cursor": page.next_cursor}
     return Response(_json(body), media_type="application/json")
@@ -202,9 +211,10 @@ async def get_job(record: Annotated[JobRecord, Depends(existing_job)]) -> Respon
     operation_id="cancelJob",
     responses={404: _PROBLEM},
 )
-async def cancel_job(job_id: JobId, manager: Manager) -> Response:
+async def cancel_job(job_id: JobId, manager: Manager, request: Request) -> Response:
     """Best-effort cancel: a queued job ends now, a running one at its planner's next check."""
-    record = None if len(job_id) > MAX_JOB_ID else await manager.cancel(job_id)
+    owner = owner_of(request.scope)
+    record = None if len(job_id) > MAX_JOB_ID else await manager.cancel(job_id, owner)
     if record is None:
         raise not_found(job_id)
     return job_response(record)
@@ -217,9 +227,10 @@ async def cancel_job(job_id: JobId, manager: Manager) -> Response:
     operation_id="deleteJob",
     responses={404: _PROBLEM},
 )
-async def delete_job(job_id: JobId, manager: Manager) -> Response:
+async def delete_job(job_id: JobId, manager: Manager, request: Request) -> Response:
     """Cancel the job if it is still live, then forget it (404 from then on)."""
-    if len(job_id) > MAX_JOB_ID or not await manager.delete(job_id):
+    owner = owner_of(request.scope)
+    if len(job_id) > MAX_JOB_ID or not await manager.delete(job_id, owner):
         raise not_found(job_id)
     return Response(status_code=204)
 

@@ -48,6 +48,7 @@ class JobRecord:
     attempts: int = 0  # times the job was handed to a worker
     worker_deaths: int = 0  # times the process running it died (WORKER_LOST at 2)
     restarts: int = 0  # times the service stopped while it ran (killed or crashed)
+    owner: str | None = None  # name of the API key that submitted it (None: open service)
     cancel_requested: bool = False
     progress: dict[str, Any] | None = None  # {iteration, best_length, elapsed_ms}
     result: dict[str, Any] | None = None
@@ -152,9 +153,15 @@ class JobStore(ABC):
 
     @abstractmethod
     async def page(
-        self, *, limit: int, cursor: str | None = None, state: JobState | None = None
+        self,
+        *,
+        limit: int,
+        cursor: str | None = None,
+        state: JobState | None = None,
+        owner: str | None = None,
     ) -> Page:
-        """Jobs newest first; ``cursor`` is the previous page's ``next_cursor``."""
+        """Jobs newest first; ``cursor`` is the previous page's ``next_cursor``; with an
+        ``owner``, only that key's jobs."""
 
     @abstractmethod
     async def recover(self) -> list[JobRecord]:

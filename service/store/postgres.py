@@ -81,6 +81,8 @@ MIGRATIONS: Sequence[str] = (
     ALTER TABLE jobs ADD COLUMN lease_until DOUBLE PRECISION;
     CREATE INDEX jobs_leases ON jobs (lease_until) WHERE state IN ('queued', 'running');
     """,
+    # issue 12: the API key that submitted a job (``owner`` above is the replica)
+    "ALTER TABLE jobs ADD COLUMN api_key TEXT",
 )
 CHANNEL = "planner_jobs"  # pg_notify channel: {"id", "kind": state|progress|cancel, ...}
 log = logging.getLogger("service.store.postgres")
@@ -90,8 +92,8 @@ _MIGRATION_LOCK = 0x706C616E  # advisory lock id ("plan")
 
 _COLUMNS = (
     "seq, id, algorithm, request, request_hash, idempotency_key, state, created_at, started_at, "
-    "finished_at, expires_at, attempts, worker_deaths, restarts, cancel_requested, progress, "
-    "result, error"
+    "finished_at, expires_at, attempts, worker_deaths, restarts, api_key, cancel_requested, "
+    "progress, result, error"
 )
 _LIVE = "(expires_at IS NULL OR expires_at > %s)"
 
@@ -116,10 +118,11 @@ def _record(row: TupleRow) -> JobRecord:
         attempts=row[11],
         worker_deaths=row[12],
         restarts=row[13],
-        cancel_requested=bool(row[14]),
-        progress=row[15],
-        result=row[16],
-        error=row[17],
+        owner=row[14],
+        cancel_requested=bool(row[15]),
+        progress=row[16],
+        result=row[17],
+        error=row[18],
     )
 
 
@@ -228,6 +231,7 @@ class PostgresJobStore(JobStore, MapStore):
             job.attempts,
             job.worker_deaths,
             job.restarts,
+            job.owner,
             job.cancel_requested,
             _json(job.progress),
             _json(job.result),
@@ -244,7 +248,7 @@ class PostgresJobStore(JobStore, MapStore):
             # ON CONFLICT on the key only: an id collision still raises (never drop a job).
             cur = await conn.execute(
                 f"INSERT INTO jobs ({_COLUMNS.removeprefix('seq, ')}, owner, lease_until) VALUES "
-                "(%s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s) "
+                "(%s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s) "
                 "ON CONFLICT (idempotency_key) DO NOTHING RETURNING seq",
                 values,
             )
@@ -372,10 +376,18 @@ class PostgresJobStore(JobStore, MapStore):
             return cur.rowcount == 1
 
     async def page(
-        self, *, limit: int, cursor: str | None = None, state: JobState | None = None
+        self,
+        *,
+        limit: int,
+        cursor: str | None = None,
+        state: JobState | None = None,
+        owner: str | None = None,
     ) -> Page:
         clauses: list[str] = [_LIVE]
         args: list[Any] = [time.time()]
+        if owner is not None:  # the API key's jobs (not the replica ``owner`` column)
+            clauses.append("api_key = %s")
+            args.append(owner)
         if cursor is not None:
             clauses.append("seq < %s")
             args.append(int(cursor))

@@ -73,6 +73,7 @@ CREATE TABLE IF NOT EXISTS jobs (
     attempts INTEGER NOT NULL DEFAULT 0,
     worker_deaths INTEGER NOT NULL DEFAULT 0,
     restarts INTEGER NOT NULL DEFAULT 0,
+    api_key TEXT,
     cancel_requested INTEGER NOT NULL DEFAULT 0,
     progress TEXT,
     result TEXT,
@@ -99,8 +100,8 @@ _MAP_IN_USE = (
 
 _COLUMNS = (
     "seq, id, algorithm, request, request_hash, idempotency_key, state, created_at, started_at, "
-    "finished_at, expires_at, attempts, worker_deaths, restarts, cancel_requested, progress, "
-    "result, error"
+    "finished_at, expires_at, attempts, worker_deaths, restarts, api_key, cancel_requested, "
+    "progress, result, error"
 )
 _LIVE = "(expires_at IS NULL OR expires_at > ?)"
 
@@ -140,10 +141,11 @@ def _record(row: tuple[Any, ...]) -> JobRecord:
         attempts=row[11],
         worker_deaths=row[12],
         restarts=row[13],
-        cancel_requested=bool(row[14]),
-        progress=_loads(row[15]),
-        result=_loads(row[16]),
-        error=_loads(row[17]),
+        owner=row[14],
+        cancel_requested=bool(row[15]),
+        progress=_loads(row[16]),
+        result=_loads(row[17]),
+        error=_loads(row[18]),
     )
 
 
@@ -252,6 +254,8 @@ class SqliteJobStore(JobStore, MapStore):
         columns = {row[1] for row in db.execute("PRAGMA table_info(jobs)")}
         if "restarts" not in columns:  # a store written before service restarts were counted
             db.execute("ALTER TABLE jobs ADD COLUMN restarts INTEGER NOT NULL DEFAULT 0")
+        if "api_key" not in columns:  # a store written before jobs belonged to API keys
+            db.execute("ALTER TABLE jobs ADD COLUMN api_key TEXT")
         return db
 
     async def open(self) -> None:
@@ -287,7 +291,7 @@ class SqliteJobStore(JobStore, MapStore):
             try:
                 cur = db.execute(
                     f"INSERT INTO jobs ({_COLUMNS.removeprefix('seq, ')}) "
-                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     (
                         job.id,
                         job.algorithm,
@@ -302,6 +306,7 @@ class SqliteJobStore(JobStore, MapStore):
                         job.attempts,
                         job.worker_deaths,
                         job.restarts,
+                        job.owner,
                         int(job.cancel_requested),
                         _dumps(job.progress),
                         _dumps(job.result),
@@ -372,10 +377,18 @@ class SqliteJobStore(JobStore, MapStore):
         )
 
     async def page(
-        self, *, limit: int, cursor: str | None = None, state: JobState | None = None
+        self,
+        *,
+        limit: int,
+        cursor: str | None = None,
+        state: JobState | None = None,
+        owner: str | None = None,
     ) -> Page:
         clauses: list[str] = [_LIVE]
         args: list[Any] = [time.time()]
+        if owner is not None:
+            clauses.append("api_key = ?")
+            args.append(owner)
         if cursor is not None:
             clauses.append("seq < ?")
             args.append(int(cursor))
