@@ -620,8 +620,9 @@ def test_local_minimum_carries_the_partial_path(api: Client) -> None:
 def test_body_must_be_sent_as_json(api: Client, content_type: str) -> None:
     headers = {"content-type": content_type}
     r = api.post("/v1/plan", content=json.dumps(grid_request()), headers=headers)
-    doc = assert_problem(r, 422, "VALIDATION_ERROR")
+    doc = assert_problem(r, 415, "UNSUPPORTED_MEDIA_TYPE")  # issue 12: was 422
     assert "Content-Type: application/json" in doc["detail"] and content_type in doc["detail"]
+    assert r.headers["accept"] == "application/json"
 
 
 @pytest.mark.parametrize("content_type", [None, "application/json; charset=utf-8"])
