@@ -179,6 +179,12 @@ def _turns(pts: np.ndarray, prev: np.ndarray, nxt: np.ndarray) -> tuple[np.ndarr
     return cross < -eps, (np.abs(cross) <= eps) & (dot > 0)
 
 
+def _as_points(xy: np.ndarray) -> np.ndarray:
+    """(N, 2) floats as N complex numbers: ``np.unique`` on them equals ``np.unique(axis=0)``
+    on the rows (same values, same order) at a fraction of the cost."""
+    return np.ascontiguousarray(xy, dtype=np.float64).view(np.complex128).reshape(-1)
+
+
 def _corners(
     free: shapely.Geometry,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -205,7 +211,7 @@ def _corners(
         empty2 = np.zeros((0, 2))
         return np.zeros((0, 4)), empty2, empty2, empty2, np.zeros(0, dtype=bool)
     # Pinch points: positions the free region's rings visit more than once.
-    _, inverse, counts = np.unique(pts, axis=0, return_inverse=True, return_counts=True)
+    _, inverse, counts = np.unique(_as_points(pts), return_inverse=True, return_counts=True)
     pinch = counts[inverse.reshape(-1)] > 1
     prev, nxt = _ring_neighbours(ring_of)
     _, straight = _turns(pts, prev, nxt)
@@ -217,7 +223,7 @@ def _corners(
 
     single = np.flatnonzero(reflex & ~pinch)
     pinch_idx = np.flatnonzero(pinch)
-    _, first_of = np.unique(pts[pinch_idx], axis=0, return_index=True)
+    _, first_of = np.unique(_as_points(pts[pinch_idx]), return_index=True)
     chosen = np.concatenate([single, pinch_idx[first_of]])
     tangent_only = np.arange(len(chosen)) < len(single)
     return (

@@ -115,7 +115,8 @@ def test_inflation_that_leaves_no_workspace_is_invalid() -> None:
     assert err.value.field == "robot_radius"
 
 
-@pytest.mark.parametrize("offset", [5.0, 2.0, 1.0])  # apart, overlapping, touching along an edge
+@pytest.mark.parametrize("offset", [5.0, 2.0, 1.0, 8.0])  # apart, overlapping, touching; at
+# 8.0 the second obstacle touches the boundary (not strictly inside: the overlay path)
 def test_obstacle_union_is_the_overlay_union(offset: float) -> None:
     squares = [[[0, 0], [2, 0], [2, 2], [0, 2]], [[offset, 0], [offset + 2, 0], [offset + 2, 2]]]
     env = PolygonEnv.from_spec(squares, bounds=[-1, -1, 10, 10])
@@ -123,3 +124,5 @@ def test_obstacle_union_is_the_overlay_union(offset: float) -> None:
     assert env.obstacle_union.symmetric_difference(expected).area == 0.0
     assert env.obstacle_union.is_valid
     assert env.free.area == pytest.approx(11 * 11 - expected.area)
+    overlay = env.boundary.difference(expected)
+    assert env.free.is_valid and env.free.symmetric_difference(overlay).area == 0.0
