@@ -66,6 +66,9 @@ def server(
         max_job_time_s=60.0,
         max_ants_x_iterations=1_000_000,
         access_log=False,
+        # A retried job's run includes the rebuilt pool's warm-up: on a loaded machine that
+        # alone took longer than the default 5 s grace (the retry failed with TIMEOUT).
+        hard_cap_grace_s=30.0,
     )
     live = LiveServer(settings)
     with live:
