@@ -88,6 +88,8 @@ class Learning:
       first ant has arrived. Otherwise ``rules.tau_bounds`` is used as given.
     - ``restart_after``: iterations without a shorter walk before ``τ`` is reset (0: never).
     - ``backtrack``: an ant at a dead end steps back instead of being discarded.
+    - ``finish_top``: how many of each iteration's shortest distinct walks go through
+      ``finish`` (the planner's smoothing); the answer is the shortest final stage.
     """
 
     deposit: str = "paper"
@@ -96,6 +98,7 @@ class Learning:
     best_every: int = 5
     restart_after: int = 0
     backtrack: bool = False
+    finish_top: int = 1
 
 
 PAPER = Learning()
@@ -219,32 +222,35 @@ def run_colony(
             # The shortest walk; among equally long ones (8-connected grids have many) the one
             # with the fewest turns, which smooths best.
             ids = np.flatnonzero(arrived)
-            winner = int(ids[np.lexsort((turns[ids], np.round(lengths[ids], 9)))[0]])
-            walk = nodes[offset[winner] : offset[winner + 1]]
+            ranked = ids[np.lexsort((turns[ids], np.round(lengths[ids], 9)))]
+            winner = int(ranked[0])
             if lengths[winner] < best_walk - 1e-12:
                 best_walk = float(lengths[winner])
                 improved = True
-            key = walk.tobytes()
-            if key not in seen:
+            for ant in ranked[: learning.finish_top]:
+                walk = nodes[offset[ant] : offset[ant + 1]]
+                key = walk.tobytes()
+                if key in seen:
+                    continue
                 seen.add(key)
                 final, payload = (
-                    (float(lengths[winner]), None)
-                    if finish is None
-                    else finish(walk.astype(np.int64))
+                    (float(lengths[ant]), None) if finish is None else finish(walk.astype(np.int64))
                 )
                 if final < best_length - 1e-12:
                     best_length, best_payload = final, payload
-                    best_turns = int(turns[winner])
+                    best_turns = int(turns[ant])
                     best_nodes = walk.astype(np.int64)
                     # the best-so-far deposit reinforces the answer's walk: what is reported
                     # is what the colony learns (its final stage may beat a shorter walk's)
                     best_walk_nodes = walk.copy()
-                    best_walk_slots = slots[offset[winner] : offset[winner + 1] - 1].copy()
-                    best_walk_amount = float(amounts[winner])
+                    best_walk_slots = slots[offset[ant] : offset[ant + 1] - 1].copy()
+                    best_walk_amount = float(amounts[ant])
                     improved = True
             history.iteration_best[it] = lengths[winner]
             history.mean_length[it] = lengths[arrived].mean()
         amounts = _who_deposits(learning, amounts, arrived, winner, k)
+        if learning.adaptive_bounds:  # MAX–MIN adds pheromone; a negative Δτ counts as none
+            np.maximum(amounts, 0.0, out=amounts)
         tau *= 1.0 - evaporation
         if on_edges:
             deposit_edges(tau, nodes, slots, offset, amounts)
@@ -253,9 +259,10 @@ def run_colony(
         if learning.deposit in ("best_so_far", "mmas") and best_walk_nodes is not None:
             if learning.deposit == "best_so_far" or k % learning.best_every == 0:
                 _deposit_walk(tau, best_walk_nodes, best_walk_slots, best_walk_amount, on_edges)
-        if learning.adaptive_bounds and winner >= 0:
+        candidate = max(top_amount, float(amounts.max()), best_walk_amount)
+        if learning.adaptive_bounds and winner >= 0 and candidate > 0.0:
             fresh = top_amount == 0.0
-            top_amount = max(top_amount, float(amounts.max()), best_walk_amount)
+            top_amount = candidate
             hi = top_amount / evaporation
             lo = learning.tau_ratio * hi
             if fresh:  # MAX–MIN start: every move at τ_max (in the initial pattern's shape)
