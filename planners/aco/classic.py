@@ -6,9 +6,17 @@ Repairs (ALGORITHMS.md §2):
 - ``η_j = 1 / max(d(j, goal), r/2)``, not the printed ``1/d_ij`` (uniform on unit steps).
 - Seed 002's ``ρ`` is the persistence; the API's ``evaporation`` is ``1 − ρ``.
 - An ant at a dead end is discarded for the iteration (the seed does not say).
-Extension: ``pheromone="edge"`` keeps τ per directed move instead of per cell; per-cell τ
-carries no direction, so on maps with dead-end pockets ants cannot learn the way out (see
-``benchmarks/aco.py``). Default: per cell, as printed.
+Our defaults (issue 9: the printed colony does not learn on 100×100 maps – no ant arrived in
+12 of 12 runs); each paper reading stays an option, measured in docs/algorithms.md:
+- ``heuristic="detour"``: ``η_ij = exp(−(c_ij + h_j − h_i)/r)`` with ``h`` the octile distance
+  to the goal, β = 1; the printed ``1/d(j, goal)`` is nearly uniform far from the goal
+  (``heuristic="goal_distance"``, β = 5).
+- ``dead_end="backtrack"``: an ant at a dead end steps back (the dead end stays tabu) instead of
+  being discarded (``"discard"``).
+- ``pheromone="edge"``: τ per directed move; per-cell τ (``"cell"``, seed 002) carries no
+  direction, so ants cannot learn the way out of a pocket.
+- ``deposit="mmas"``: MAX–MIN (iteration-best, every 5th iteration the answer's walk, τ within
+  ``[tau_ratio·τ_max, τ_max]``); ``"paper"``: every arriving ant deposits ``Q/L_k``.
 """
 
 from __future__ import annotations
@@ -18,7 +26,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from planners.aco.core import DEPOSITS, ColonyRules, Learning, run_colony
-from planners.aco.lattice import Lattice, finisher, grid_result, lattice, trivial_result
+from planners.aco.lattice import (
+    detour_heuristic,
+    finisher,
+    grid_result,
+    lattice,
+    trivial_result,
+)
 from planners.params import param
 from planners.problem import Budget, PlanResult, Problem
 
@@ -92,19 +106,6 @@ class AcoParams:
         "not say; the paper option) or 'backtrack' (step back, the dead end stays tabu).",
         choices=("backtrack", "discard"),
     )
-
-
-def detour_heuristic(lat: Lattice, beta: float) -> np.ndarray:
-    """``(n, K)`` ``exp(−β·(c_ij + h_j − h_i)/r)``, h the octile (4-connected: Manhattan)
-    distance to the goal: 1 on every move of a shortest path in open space, ``e^{−β}`` for a
-    step sideways; 0 where there is no move."""
-    d = np.abs(lat.cells - lat.cells[lat.graph.goal]).astype(float)
-    lo, hi = d.min(axis=1), d.max(axis=1)
-    diagonal = bool((lat.offsets != 0).all(axis=1).any())
-    h = (hi + (np.sqrt(2) - 1) * lo) if diagonal else (hi + lo)
-    step = lat.graph.edge_length / lat.env.resolution
-    detour = step + h[lat.targets()] - h[:, None]
-    return np.where(lat.graph.neighbours >= 0, np.exp(-beta * np.maximum(detour, 0.0)), 0.0)
 
 
 def classic_rules(

@@ -12,12 +12,15 @@ Seed 004: "Improved Ant Colony Hybrid Algorithm for Robot Path Planning". Repair
 - Pheromone clipped to ``[τ_min, τ_max]`` so the signed Δτ never makes it negative.
 - ``τ_floor`` added to the printed initial pheromone so no cell starts at zero; option
   ``corridor`` implements the seed's stated intent (more pheromone near the line S–G).
-Extensions: ``pheromone="edge"`` (τ per directed move; default per cell as §4 says); the
-elite: with smoothing on, the 8 shortest distinct walks are smoothed and the shortest result
-is returned (the best walk first, so the final path is never longer than ``raw``); and
-``refine`` (default on): the printed triplet deletion keeps only cell centres (+4.9 % over the
-any-angle optimum even on the A* path), so the smoothed path is then string-pulled onto the
-obstacle corners by ``metrics.refine`` – never longer, same line of sight, endpoints fixed.
+Our defaults (issue 9), each paper reading an option, measured in docs/algorithms.md:
+``heuristic="detour"`` (the distance part of η is ``exp(−(d_ij + h_j − h_i)/r)``, β = 3; the
+printed ``a/(d_ij + d_jN)``, β = 6, is nearly uniform on large maps), ``dead_end="backtrack"``,
+``pheromone="edge"`` (τ per directed move; ``"cell"`` is §4's), ``deposit="mmas"`` (MAX–MIN:
+the iteration-best walk's Δτ, every 5th iteration the answer's; a negative Δτ adds nothing);
+the printed Δτ of every ant is ``deposit="paper"`` with ``[τ_min, τ_max]``. Each iteration's
+shortest walk (fewest turns among equals) is smoothed and the shortest smoothed path is the
+answer, so the history measures what is returned. ``refine`` (string pulling,
+``planners.stages``) is off by default, as the request-level stage is.
 Defaults the seed does not give: τ_min 0.02, τ_max 20, corridor σ 3 cells, angle_power 1
 (chosen on the 20×20 maps of ``shared/benchmarks/seeds``).
 Geometry of the field and the initial pheromone is in cell units (resolution-free); path
@@ -31,9 +34,15 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from planners.aco.classic import detour_heuristic
 from planners.aco.core import DEPOSITS, ColonyRules, Learning, run_colony
-from planners.aco.lattice import Lattice, finisher, grid_result, lattice, trivial_result
+from planners.aco.lattice import (
+    Lattice,
+    detour_heuristic,
+    finisher,
+    grid_result,
+    lattice,
+    trivial_result,
+)
 from planners.params import param
 from planners.problem import Budget, InvalidInput, PlanResult, Problem
 

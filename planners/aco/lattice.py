@@ -41,6 +41,19 @@ class Lattice:
         return np.asarray(np.maximum(self.graph.neighbours, 0))
 
 
+def detour_heuristic(lat: Lattice, beta: float) -> np.ndarray:
+    """``(n, K)`` ``exp(−β·(c_ij + h_j − h_i)/r)``, h the octile (4-connected: Manhattan)
+    distance to the goal: 1 on every move of a shortest path in open space, ``e^{−β}`` for a
+    step sideways; 0 where there is no move."""
+    d = np.abs(lat.cells - lat.cells[lat.graph.goal]).astype(float)
+    lo, hi = d.min(axis=1), d.max(axis=1)
+    diagonal = bool((lat.offsets != 0).all(axis=1).any())
+    h = (hi + (np.sqrt(2) - 1) * lo) if diagonal else (hi + lo)
+    step = lat.graph.edge_length / lat.env.resolution
+    detour = step + h[lat.targets()] - h[:, None]
+    return np.where(lat.graph.neighbours >= 0, np.exp(-beta * np.maximum(detour, 0.0)), 0.0)
+
+
 def lattice(problem: Problem) -> Lattice:
     """The colony graph of ``problem``'s (native, inflated) grid and its start/goal cells."""
     env = problem.env
@@ -89,8 +102,13 @@ def finisher(
 ) -> FinishRule:
     """The colony's post-processing of a walk: its cell centres (stage ``walk``), with
     ``smooth`` the printed secondary optimisation (``smooth``), with ``refine`` string pulling
-    (``refine``). Returns the last stage's length and the stages."""
+    (``refine``). Returns the last stage's length and the stages.
+
+    String pulling costs 10–100× a smoothing pass, so with ``refine`` it runs only on a walk
+    whose stage before it is the shortest so far; any other walk is not a candidate (length
+    ``inf``). The answer is therefore always refined, and the history measures it."""
     visible = line_of_sight(lat.env)
+    best_before = [np.inf]
 
     def finish(walk: np.ndarray) -> tuple[float, list[Stage]]:
         path = lat.env.cell_centers(lat.cells[walk])
@@ -99,6 +117,10 @@ def finisher(
             path = metrics.smooth(path, visible)
             stages.append(Stage("smooth", path))
         if refine:
+            before = metrics.length(path)
+            if before >= best_before[0] - 1e-12:
+                return np.inf, stages
+            best_before[0] = before
             path = refine_grid_path(lat.env, path, stop=stop)
             stages.append(Stage("refine", path))
         return metrics.length(path), stages
