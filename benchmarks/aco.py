@@ -6,7 +6,8 @@ sides plan the anchor's 30×30 grid: border walls, a wall at x = 10 for y in [0,
 x = 20 for y in [10, 30), a block x in [13, 17) × y in [4, 8), start (3, 3), goal (26, 26) –
 anchor cell (x, y) is our cell (row 29 − y, col x), centre (x + 0.5, y + 0.5). 50 ants ×
 100 iterations, the anchor's defaults otherwise (alpha 1, beta 5, rho 0.1, Q 1), 5 seeds each;
-``aco_hybrid`` also with ``refine`` off (seed 004's printed optimisation only). Also:
+``aco`` also with seed 002's options, ``aco_hybrid`` with its default (``refine`` off: seed
+004's printed optimisation only) and with the ``refine`` stage. Also:
 ``aco_hybrid`` on a 100×100 grid with 10 % random obstacles.
 
     python benchmarks/aco.py [--seeds 5] [--skip-anchor]
@@ -36,6 +37,14 @@ VENV = ROOT / ".bench" / "aco-venv"
 SIZE = 30
 START, GOAL = (3, 3), (26, 26)
 COLONY = {"ants": 50, "iterations": 100}
+# seed 002 as printed (per-cell τ, every ant deposits, η = 1/d(cell, goal), discard at dead ends)
+PAPER_ACO = {
+    "pheromone": "cell",
+    "deposit": "paper",
+    "heuristic": "goal_distance",
+    "beta": 5.0,
+    "dead_end": "discard",
+}
 
 ANCHOR_DRIVER = r"""
 import json, random, sys, time
@@ -159,21 +168,17 @@ def main() -> None:
           f"{any_opt:.4f}")  # fmt: skip
 
     ours = {
-        "aco (pheromone per cell)": run_ours("aco", problem, COLONY, seeds),
-        "aco (pheromone per edge)": run_ours(
-            "aco", problem, {**COLONY, "pheromone": "edge"}, seeds
-        ),
-        "aco_hybrid": run_ours("aco_hybrid", problem, COLONY, seeds),
-        "aco_hybrid (refine off)": run_ours(
-            "aco_hybrid", problem, {**COLONY, "refine": False}, seeds
-        ),
+        "aco": run_ours("aco", problem, COLONY, seeds),
+        "aco (seed 002 options)": run_ours("aco", problem, {**COLONY, **PAPER_ACO}, seeds),
+        "aco_hybrid + refine": run_ours("aco_hybrid", problem, {**COLONY, "refine": True}, seeds),
+        "aco_hybrid (refine off)": run_ours("aco_hybrid", problem, COLONY, seeds),
     }
     anchor = None if args.skip_anchor else run_anchor(seeds)
     if anchor:
         show(f"anchor {ANCHOR}", anchor)
     for label, rows in ours.items():
         show(label, rows)
-    hybrid = ours["aco_hybrid"]
+    hybrid = ours["aco_hybrid + refine"]
     raw, turns = median(hybrid, "raw"), median(hybrid, "turns")
     print(f"  aco_hybrid median raw {raw:.3f}, turns {turns:.0f}, "
           f"best iteration {median(hybrid, 'best_iteration'):.0f}")  # fmt: skip
@@ -181,7 +186,7 @@ def main() -> None:
     print("Targets:")
     if anchor:
         a_wall, a_len = median(anchor, "wall_s"), median(anchor, "length")
-        for label in ("aco (pheromone per cell)", "aco (pheromone per edge)"):
+        for label in ("aco", "aco (seed 002 options)"):
             rows = ours[label]
             speed = a_wall / median(rows, "wall_s")
             length = median(rows, "length")
@@ -192,7 +197,7 @@ def main() -> None:
         print(f"  aco_hybrid: {speed:.0f}x faster than the anchor (target >= 30x: "
               f"{verdict(speed >= 30)})")  # fmt: skip
     gap = median(hybrid, "length") / any_opt - 1
-    print(f"  aco_hybrid: median final {median(hybrid, 'length'):.3f} = any-angle optimum "
+    print(f"  aco_hybrid + refine: median final {median(hybrid, 'length'):.3f} = any-angle optimum "
           f"{any_opt:.3f} {gap:+.3%} (target <= +3%: {verdict(gap <= 0.03)})")  # fmt: skip
     printed = median(ours["aco_hybrid (refine off)"], "length")
     print(f"  aco_hybrid with refine off (seed 004's printed optimisation only): median final "
