@@ -2,7 +2,7 @@
 Table 1 on our reconstruction of the paper's factory.
 
 Run: ``.venv/bin/python benchmarks/maklink.py [--maps 30] [--seeds 10] [--first-map 1000]
-[--runs 50] [--no-factory]``
+[--runs 50] [--no-factory] [--ablation]``
 
 1. Generated suite: ``--maps`` random polygon maps (``planners.generate``, map seeds
    ``first-map ...``, 15-30 convex obstacles, four layouts; the defaults were tuned on map seeds
@@ -51,6 +51,19 @@ CONFIGS: dict[str, tuple[str, dict[str, Any]]] = {
     "aco_maklink_classic": ("aco_maklink_classic", {}),
     "aco_maklink_classic paper": ("aco_maklink_classic", dict(classic.PAPER)),
 }
+# --ablation: one default of aco_maklink back to the paper's value at a time.
+ABLATION: dict[str, tuple[str, dict[str, Any]]] = {
+    "aco_maklink": ("aco_maklink", {}),
+    "  pheromone=edge": ("aco_maklink", {"pheromone": "edge"}),
+    "  deposit=paper": ("aco_maklink", {"deposit": "paper"}),
+    "  pheromone_bounds=false": ("aco_maklink", {"pheromone_bounds": False}),
+    "  restart_after=0": ("aco_maklink", {"restart_after": 0}),
+    "  beta=5": ("aco_maklink", {"beta": 5.0}),
+    "  beta=5 alpha=0": ("aco_maklink", {"beta": 5.0, "alpha": 0.0}),
+    "  deposit=iteration_best": ("aco_maklink", {"deposit": "iteration_best"}),
+    "  deposit=rank": ("aco_maklink", {"deposit": "rank"}),
+    "aco_maklink alpha=0": ("aco_maklink", {"alpha": 0.0}),
+}
 WINS = [
     ("aco_maklink", "aco_maklink_classic"),
     ("aco_maklink", "aco_maklink alpha=0"),
@@ -95,18 +108,30 @@ def runs_on(name: str, params: dict[str, Any], problem: Problem, seeds: range) -
         assert result.convergence is not None
         walks = result.convergence.iteration_best
         lengths.append(result.length)
-        first.append(float(np.nanmean(walks[:10])))
-        last.append(float(np.nanmean(walks[-10:])))
+        # NaN when no ant arrived in those 10 iterations (the paper's classic colony)
+        first.append(_mean_or_nan(walks[:10]))
+        last.append(_mean_or_nan(walks[-10:]))
         best_it.append(result.best_iteration or 0)
         ms.append(result.planning_time_ms)
     return {"len": lengths, "first": first, "last": last, "best_it": best_it, "ms": ms}
 
 
-def generated_suite(first_map: int, n_maps: int, seeds: range) -> None:
+def _mean_or_nan(values: np.ndarray) -> float:
+    finite = values[np.isfinite(values)]
+    return float(finite.mean()) if len(finite) else float("nan")
+
+
+def generated_suite(
+    first_map: int,
+    n_maps: int,
+    seeds: range,
+    configs: dict[str, tuple[str, dict[str, Any]]] = CONFIGS,
+    wins: list[tuple[str, str]] = WINS,
+) -> None:
     maps = range(first_map, first_map + n_maps)
     for name in ("aco_maklink", "aco_maklink_classic"):  # compile / load numba code first
         run(name, generated_problem(maps[0])[0], {"iterations": 2}, seed=0)
-    per_map: dict[str, list[dict[str, Any]]] = {label: [] for label in CONFIGS}
+    per_map: dict[str, list[dict[str, Any]]] = {label: [] for label in configs}
     bounds, network_bounds, layouts = [], [], []
     t0 = time.perf_counter()
     for m in maps:
@@ -116,7 +141,7 @@ def generated_suite(first_map: int, n_maps: int, seeds: range) -> None:
         layouts.append(spec["layout"])
         bounds.append(candidate_bound(problem, visible=True) / optimum)
         network_bounds.append(candidate_bound(problem, visible=False) / optimum)
-        for label, (name, params) in CONFIGS.items():
+        for label, (name, params) in configs.items():
             r = runs_on(name, params, problem, seeds)
             for key in ("len", "first", "last"):
                 r[key] = np.array(r[key]) / optimum
@@ -142,8 +167,8 @@ def generated_suite(first_map: int, n_maps: int, seeds: range) -> None:
     for label, rows in per_map.items():
         med = np.array([np.median(r["len"]) for r in rows])
         medians[label] = med
-        first = np.mean([np.mean(r["first"]) for r in rows])
-        last = np.mean([np.mean(r["last"]) for r in rows])
+        first = np.nanmean([np.nanmean(r["first"]) for r in rows])
+        last = np.nanmean([np.nanmean(r["last"]) for r in rows])
         improving = np.mean([np.mean(r["last"] < r["first"]) for r in rows])
         best_it = np.median([np.median(r["best_it"]) for r in rows])
         ms = np.median([np.median(r["ms"]) for r in rows])
@@ -154,7 +179,7 @@ def generated_suite(first_map: int, n_maps: int, seeds: range) -> None:
     print("(lengths / visibility-graph optimum; first10/last10: mean iteration-best walk)")
     print()
     print("Per-map median length, strictly shorter (wins / ties / losses over the maps):")
-    for a, b in WINS:
+    for a, b in wins:
         wins, ties = np.mean(medians[a] < medians[b]), np.mean(medians[a] == medians[b])
         print(f"  {a:<27} vs {b:<27} {wins:>4.0%} / {ties:>4.0%} / {1 - wins - ties:>4.0%}")
     print(
@@ -247,7 +272,14 @@ def main() -> None:
     parser.add_argument("--first-map", type=int, default=1000)
     parser.add_argument("--runs", type=int, default=50)
     parser.add_argument("--no-factory", action="store_true")
+    parser.add_argument(
+        "--ablation", action="store_true", help="only: each default back to the paper's value"
+    )
     args = parser.parse_args()
+    if args.ablation:
+        pairs = [("aco_maklink", label) for label in ABLATION if label != "aco_maklink"]
+        generated_suite(args.first_map, args.maps, range(args.seeds), ABLATION, pairs)
+        return
     generated_suite(args.first_map, args.maps, range(args.seeds))
     print()
     graph_figures(args.first_map, args.maps)

@@ -3,7 +3,19 @@
 ``plan_colony`` builds the MAKLINK graph, proves S and T are located and connected, asks the
 variant for its ``Colony`` (candidate sets, γ, whether ω is on, ρ_ij(t)) and runs the
 iterations: walk the ants (``kernels.walk_colony``), record the convergence row, evaporate and
-deposit. Smoothing (off by default) is the shared line-of-sight pass of ``planners.metrics``.
+deposit. Smoothing (off by default) is the shared line-of-sight pass of ``planners.metrics``;
+it and the request-level ``refine`` run on each iteration's best walk, as stages.
+
+The learning rule, our extension (issue 9; ``PAPER_LEARNING`` restores seed 003's eq. (13)-(15)):
+under the paper's rule every arriving ant deposits Q/L_k, so pheromone follows the routes the
+heuristic samples most, not the shortest: on generated maps the iteration mean *rose* and the
+best was an iteration-1 sample. Defaults: only the best walk so far deposits (MAX-MIN ant
+system, Stützle & Hoos 2000), τ starts at and stays within [τ_max/200, τ_max] with
+τ_max = Q/(ρ0·L_best), and pheromone lives on nodes (τ_ij = τ_j): with per-edge pheromone an
+ant that leaves the best route finds no pheromone back onto it, so the colony only samples
+"best prefix + random suffix"; per node, every route node stays attractive from anywhere, and
+skipping one is a natural shortcut. Restarts (``restart_after``) are offered but off: measured,
+they made the result worse.
 """
 
 from __future__ import annotations
@@ -77,16 +89,16 @@ class ColonyParams:
         choices=("edge", "node"),
     )
     restart_after: int = param(
-        25,
+        0,
         doc="Reset τ to τ_max after this many iterations without a shorter walk (our extension; "
-        "only with pheromone_bounds; 0 = never, as seed 003).",
+        "only with pheromone_bounds; 0 = never, as seed 003 and by default).",
         ge=0,
         le=10000,
     )
 
 
-# The paper's pheromone mechanism (seed 003 eq. (13)-(15)): every arriving ant deposits Q/L_k,
-# τ starts at τ0, no bounds, no restarts. ``{**PAPER_LEARNING}`` as params restores it.
+# The paper's pheromone mechanism (seed 003 eq. (13)-(15)): pheromone per edge, every arriving
+# ant deposits Q/L_k, τ starts at τ0, no bounds, no restarts. As params it restores the paper.
 PAPER_LEARNING: dict[str, object] = {
     "pheromone": "edge",
     "deposit": "paper",
@@ -257,7 +269,7 @@ def _run_colony(
     stages: list[Stage] = []
     seen: set[bytes] = set()
     bounded = params.pheromone_bounds
-    improved_at = 0  # iteration of the last new best (for stagnation restarts)
+    improved_at = 0  # iteration of the last new best (for restart_after)
     status: Status | None = None
     done = 0
     for t in range(n_iter):

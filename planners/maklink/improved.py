@@ -15,6 +15,15 @@ Repairs (ALGORITHMS.md §3; eqs. (9)–(11), (16)–(17) were lost in extraction
 - "pheromone concentration 10, initial volatilisation 0.1, initial pheromone 0.004" are read as
   Q = 10, ρ0 = 0.1, τ0 = 0.004;
 - smoothing (off by default) is the shared line-of-sight pass of ``planners.metrics``.
+
+Our extensions, on by default (``PAPER`` restores the paper; docs/algorithms-maklink.md has the
+measurements): the shared learning rule of ``core`` (pheromone on nodes, best-so-far deposit,
+MAX-MIN bounds), and β = 3 instead of 5: with ω_j = M_current/M_max small for most of
+a walk, η^5 is a strong preference for the *nearest* visible node, which pheromone (bounded to a
+ratio of 200) cannot overrule; at β = 3 the colony reaches a median of 1.05x the optimum on
+generated maps, at β = 5 1.10x. ``global_factor = 'goal'`` (ω = 1) is offered but not the
+default: that heuristic alone (α = 0) already reaches ~1.03x, and pheromone then adds nothing
+measurable.
 """
 
 from __future__ import annotations

@@ -155,7 +155,7 @@ def test_params_defaults_and_the_papers_options() -> None:
         "best_so_far",
         True,
         200.0,
-        25,
+        0,
     )
     assert p.global_factor == "paper" and p.pheromone == "node" and p.smooth is False
     paper = build_params(MaklinkParams, improved.PAPER)
@@ -186,7 +186,7 @@ PAPER_OPTIONS = [
     ("aco_maklink", {"deposit": "iteration_best"}),
     ("aco_maklink", {"deposit": "rank"}),
     ("aco_maklink", {"pheromone_bounds": False}),
-    ("aco_maklink", {"restart_after": 0}),
+    ("aco_maklink", {"restart_after": 10}),
     ("aco_maklink", {"beta": 5.0}),
     ("aco_maklink", {"global_factor": "goal"}),
     ("aco_maklink", dict(improved.PAPER)),
