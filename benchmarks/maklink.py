@@ -5,8 +5,9 @@ Run: ``.venv/bin/python benchmarks/maklink.py [--maps 30] [--seeds 10] [--first-
 [--runs 50] [--no-factory] [--ablation]``
 
 1. Generated suite: ``--maps`` random polygon maps (``planners.generate``, map seeds
-   ``first-map ...``, 15-30 convex obstacles, four layouts; the defaults were tuned on map seeds
-   0-11, never on these), ``--seeds`` runs per planner configuration and map. Per configuration:
+   ``first-map ...``, 15-30 convex obstacles, four layouts; the defaults were chosen on map seeds
+   0-11 and 500-515, 1000-1015 informed the last choice, restarts off), ``--seeds`` runs per
+   planner configuration and map. Per configuration:
    the median over maps of the per-map median length / visibility-graph optimum, its p90, the
    mean iteration-best length of the first and the last 10 iterations (/ optimum), the share of
    runs whose last-10 mean is below their first-10 mean, the median best iteration and time.
@@ -51,13 +52,14 @@ CONFIGS: dict[str, tuple[str, dict[str, Any]]] = {
     "aco_maklink_classic": ("aco_maklink_classic", {}),
     "aco_maklink_classic paper": ("aco_maklink_classic", dict(classic.PAPER)),
 }
-# --ablation: one default of aco_maklink back to the paper's value at a time.
+# --ablation: one default of aco_maklink back to the paper's value at a time (and the options
+# we measured and did not make the default).
 ABLATION: dict[str, tuple[str, dict[str, Any]]] = {
     "aco_maklink": ("aco_maklink", {}),
     "  pheromone=edge": ("aco_maklink", {"pheromone": "edge"}),
     "  deposit=paper": ("aco_maklink", {"deposit": "paper"}),
     "  pheromone_bounds=false": ("aco_maklink", {"pheromone_bounds": False}),
-    "  restart_after=0": ("aco_maklink", {"restart_after": 0}),
+    "  restart_after=25": ("aco_maklink", {"restart_after": 25}),
     "  beta=5": ("aco_maklink", {"beta": 5.0}),
     "  beta=5 alpha=0": ("aco_maklink", {"beta": 5.0, "alpha": 0.0}),
     "  deposit=iteration_best": ("aco_maklink", {"deposit": "iteration_best"}),
