@@ -16,7 +16,7 @@ Repairs (ALGORITHMS.md §3; eqs. (9)–(11), (16)–(17) were lost in extraction
   Q = 10, ρ0 = 0.1, τ0 = 0.004;
 - smoothing (off by default) is the shared line-of-sight pass of ``planners.metrics``.
 
-Our extensions, on by default (``PAPER`` restores the paper; docs/algorithms-maklink.md has the
+Our extensions, on by default (``PAPER`` restores the paper; docs/algorithms.md has the
 measurements): the shared learning rule of ``core`` (pheromone on nodes, best-so-far deposit,
 MAX-MIN bounds), and β = 3 instead of 5: with ω_j = M_current/M_max small for most of
 a walk, η^5 is a strong preference for the *nearest* visible node, which pheromone (bounded to a
