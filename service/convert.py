@@ -206,6 +206,7 @@ def to_task(
             raster_resolution=request.raster_resolution,
             source=registered.source,
             cache_bytes=settings.map_cache_bytes,
+            refine=request.refine,
         )
     else:
         problem = to_problem(request, max_grid_cells=settings.max_grid_cells)

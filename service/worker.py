@@ -70,6 +70,7 @@ class RegisteredProblem:
     motion: Motion = Motion()
     raster_resolution: float | None = None
     source: dict[str, Any] | None = None  # the normalised map (service.maps), on a cache miss
+    refine: bool = False  # the request-level refine stage (planners.stages)
     cache_bytes: int = 256 * 1024 * 1024  # the worker's MapCache budget
 
     def without_source(self) -> RegisteredProblem:
@@ -233,6 +234,7 @@ def bind(problem: Problem | RegisteredProblem, cache: MapCache | None = None) ->
         motion=problem.motion,
         raster_resolution=problem.raster_resolution,
         prepared=Prepared(cache, (problem.map_id,)),
+        refine=problem.refine,
     )
 
 

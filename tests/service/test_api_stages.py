@@ -105,3 +105,14 @@ def test_a_reactive_planner_that_wanders_carries_a_warning(api: Client) -> None:
     result = post(api, body)
     assert result["length"] > 5 * math.dist(body["start"], body["goal"])
     assert any("straight-line distance" in w for w in result["warnings"])
+
+
+def test_refine_applies_on_a_registered_map_too(api: Client) -> None:
+    created = api.post("/v1/maps", json={"kind": "grid", "rows": grid_request()["map"]["rows"]})
+    assert created.status_code in (200, 201), created.text
+    body = grid_request("astar", refine=True)
+    body["map"] = {"id": created.json()["id"]}
+    by_id = post(api, body)
+    inline = post(api, grid_request("astar", refine=True))
+    assert [s["name"] for s in by_id["stages"]] == ["search", "refine"]
+    assert by_id["length"] == pytest.approx(inline["length"], abs=1e-12)
