@@ -105,6 +105,7 @@ ROWS = [
     Row("aco_hybrid PSO term off", "aco_hybrid", {"c1": 0.0, "c2": 0.0}),
     Row("aco_hybrid b=6", "aco_hybrid", {"b": 6.0}, "field factor re-scaled"),
     Row("aco_hybrid k_r=1000", "aco_hybrid", {"k_r": 1000.0}, "repulsion re-scaled"),
+    Row("aco_hybrid k_a=0.01", "aco_hybrid", {"k_a": 0.01}, "attraction ~ repulsion"),
     Row("aco_hybrid smooth off", "aco_hybrid", {"smooth": False}),
     Row("aco_hybrid 1 iteration", "aco_hybrid", {"iterations": 1}, "", True),
     Row("aco_maklink", "aco_maklink", {}, "defaults"),
