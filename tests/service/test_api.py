@@ -744,7 +744,9 @@ def test_planning_never_blocks_the_event_loop(api: Client) -> None:
         "start": [0.5, 0.5],
         "goal": [99.5, 99.5],
         "algorithm": "aco",
-        "params": {"ants": 100, "iterations": 2000},
+        # beta 0: a random walk with backtracking, so 2000 iterations take far longer than 2 s
+        # (the learning colony's default walks go straight across an open map: ~1 ms each)
+        "params": {"ants": 100, "iterations": 2000, "beta": 0.0},
         "seed": 1,
         "time_limit_s": 2.0,
     }
