@@ -137,7 +137,7 @@ REGISTRY: dict[str, PlannerSpec] = {
         "wheel on tau^alpha * eta^beta with eta = 1/d(cell, goal).",
         "The Ant Algorithm for Solving Robot Path Planning Problem (seed 002_1280895f1335535f).",
         stochastic=True,
-        warm_params={"ants": 2, "iterations": 2, "pheromone": "edge"},  # hybrid warms "cell"
+        warm_params={"ants": 2, "iterations": 2, "pheromone": "cell"},  # hybrid warms "edge"
     ),
     "aco_hybrid": PlannerSpec(
         aco_hybrid.plan,
