@@ -133,8 +133,10 @@ REGISTRY: dict[str, PlannerSpec] = {
         aco_classic.plan,
         aco_classic.AcoParams,
         "grid",
-        "Seed 002's classic ant algorithm on the grid: pheromone per cell, tabu list, roulette "
-        "wheel on tau^alpha * eta^beta with eta = 1/d(cell, goal).",
+        "Seed 002's classic ant algorithm on the grid: tabu list, roulette wheel on "
+        "tau^alpha * eta^beta. Defaults ours (MAX-MIN deposit, pheromone per move, backtracking "
+        "at dead ends, detour heuristic); the paper's per-cell pheromone, every-ant deposit and "
+        "eta = 1/d(cell, goal) are options.",
         "The Ant Algorithm for Solving Robot Path Planning Problem (seed 002_1280895f1335535f).",
         stochastic=True,
         warm_params={"ants": 2, "iterations": 2, "pheromone": "cell"},  # hybrid warms "edge"
