@@ -7,6 +7,7 @@ from typing import Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from schemas.batch import BatchResult
 from schemas.mapf import MapfResultModel
 from schemas.problems import ProblemDetails
 from schemas.results import PlanResultModel
@@ -59,7 +60,7 @@ class Job(JobSummary):
 
     model_config = ConfigDict(title="Job")
 
-    result: PlanResultModel | MapfResultModel | None = Field(
+    result: PlanResultModel | MapfResultModel | BatchResult | None = Field(
         None,
         description="The plan of a succeeded job; a cancelled one keeps the convergence "
         "history it had.",

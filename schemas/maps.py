@@ -12,7 +12,8 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any, Literal, Self
 
-from pydantic import BaseModel, Discriminator, Field, Tag, model_validator
+from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
+from pydantic.json_schema import SkipJsonSchema
 
 from schemas.common import Coordinate, Point, RequestModel, StrictInt
 
@@ -36,19 +37,32 @@ Polygon = Annotated[
 class GridMap(RequestModel):
     """An occupancy grid, top row first (as drawn, as in Moving AI ``.map`` files)."""
 
-    kind: Literal["grid"] = "grid"
+    kind: Literal["grid"] = Field(description="Map kind (the discriminator; required).")
     resolution: float = Field(
         default=1.0, strict=True, gt=0, le=1e6, description="Cell edge length in metres."
     )
     origin: Point = Field((0.0, 0.0), description="World position of the grid's bottom-left.")
-    rows: list[Row] | None = Field(
+    rows: list[Row] | SkipJsonSchema[None] = Field(
         default=None,
         max_length=MAX_ROWS,
         description="Rows of Moving AI characters: '.' 'G' free; '@' 'O' 'T' 'W' '#' blocked.",
     )
-    cells: list[CellRow] | None = Field(
+    cells: list[CellRow] | SkipJsonSchema[None] = Field(
         default=None, max_length=MAX_ROWS, description="Rows of 0 (free) / 1 (blocked) cells."
     )
+
+    model_config = ConfigDict(
+        json_schema_extra={"oneOf": [{"required": ["rows"]}, {"required": ["cells"]}]}
+    )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _no_null_encoding(cls, data: Any) -> Any:
+        if isinstance(data, dict):
+            for name in ("rows", "cells"):
+                if name in data and data[name] is None:
+                    raise ValueError(f"'{name}' must be a list when given (omit it instead)")
+        return data
 
     @model_validator(mode="after")
     def _one_encoding(self) -> Self:
@@ -66,7 +80,7 @@ class GridMap(RequestModel):
 class PolygonMap(RequestModel):
     """A rectangular workspace with polygon obstacles; free space = bounds − obstacles."""
 
-    kind: Literal["polygons"] = "polygons"
+    kind: Literal["polygons"] = Field(description="Map kind (the discriminator; required).")
     bounds: tuple[Coordinate, Coordinate, Coordinate, Coordinate] = Field(
         description="Workspace rectangle [xmin, ymin, xmax, ymax] in metres."
     )

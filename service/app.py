@@ -215,7 +215,20 @@ def _add_security(schema: dict[str, Any]) -> None:
         "the limit; retry after Retry-After seconds.",
         "content": {PROBLEM_JSON: {"schema": {"$ref": "#/components/schemas/ProblemDetails"}}},
     }
+    problem = {"$ref": "#/components/schemas/ProblemDetails"}
+    map_not_found = {
+        "description": 'MAP_NOT_FOUND: the registered map {"id": ...} is unknown or deleted.',
+        "content": {PROBLEM_JSON: {"schema": problem}},
+    }
     for name, path in schema.get("paths", {}).items():
+        for method, operation in path.items():
+            for response in operation.get("responses", {}).values():
+                for content in response.get("content", {}).values():
+                    ref = content.get("schema", {}).get("$ref", "")
+                    if ref.endswith("/HTTPValidationError"):  # every 422 is a problem
+                        content["schema"] = problem
+            if name.startswith("/v1") and method == "post":
+                operation.setdefault("responses", {}).setdefault("404", map_not_found)
         if not name.startswith("/v1"):
             continue
         for operation in path.values():

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import logging
+import re
 from collections.abc import Mapping, Sequence
 from typing import Any
 
@@ -264,7 +265,25 @@ async def _http_handler(request: Request, exc: Exception) -> Response:
         detail = f"No resource at {request.method} {request.url.path}."
     problem = http_problem(exc.status_code, detail)
     problem.headers.update(exc.headers or {})
+    if exc.status_code == 405:  # every method of every route on this path, not the first's
+        problem.headers["Allow"] = ", ".join(allowed_methods(request))
     return problem.response(request.url.path)
+
+
+def allowed_methods(request: Request) -> list[str]:
+    """Every method the published API has on this path (OpenAPI paths, templates matched)."""
+    methods: set[str] = set()
+    path = request.url.path
+    for template, operations in request.app.openapi().get("paths", {}).items():
+        pattern = "^" + re.sub(r"\\\{[^/]+?\\\}", "[^/]+", re.escape(template)) + "$"
+        if re.match(pattern, path):
+            methods.update(m.upper() for m in operations if m in _HTTP_METHODS)
+    if "GET" in methods:
+        methods.add("HEAD")
+    return sorted(methods)
+
+
+_HTTP_METHODS = frozenset({"get", "put", "post", "delete", "patch", "options", "head"})
 
 
 def install(app: FastAPI) -> None:

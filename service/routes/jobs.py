@@ -10,12 +10,13 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Depends, Header, Path, Query, Request
 from fastapi.sse import EventSourceResponse, ServerSentEvent
+from pydantic.json_schema import SkipJsonSchema
 from starlette.responses import Response
 
 from schemas.jobs import Job, JobPage, JobStateName
 from schemas.problems import ProblemDetails
 from service.edge import owner_of
-from service.errors import PROBLEM_JSON, ProblemError, field_error
+from service.errors import PROBLEM_JSON, ProblemError
 from service.jobs import JobManager
 from service.planning import read_job_request
 from service.routes.batch import BATCH_BODY_SCHEMA
@@ -29,7 +30,7 @@ MAX_JOB_ID = 64  # longer ids are never issued: 404 without asking the store
 CURSOR_MAX = 2**63 - 1  # cursors are SQLite integer sequence numbers
 JobId = Annotated[str, Path(description="Job id from POST /v1/jobs.")]
 IdempotencyKey = Annotated[
-    str | None,
+    str | SkipJsonSchema[None],
     Header(
         min_length=1,
         max_length=255,
@@ -168,23 +169,22 @@ async def list_jobs(
     request: Request,
     limit: Annotated[int, Query(ge=1, le=500, description="Jobs per page.")] = 50,
     cursor: Annotated[
-        str | None, Query(pattern=r"^\d{1,19}$", description="next_cursor of the last page.")
+        int | SkipJsonSchema[None],
+        Query(
+            ge=0,
+            le=CURSOR_MAX,
+            description="next_cursor of the last page.",
+            json_schema_extra={"minimum": 0, "maximum": CURSOR_MAX},
+        ),
     ] = None,
-    state: Annotated[JobStateName | None, Query(description="Only jobs in this state.")] = None,
+    state: Annotated[
+        JobStateName | SkipJsonSchema[None], Query(description="Only jobs in this state.")
+    ] = None,
 ) -> Response:
     """One page of jobs (without results), newest first; follow ``next_cursor`` for more."""
-    if cursor is not None and int(cursor) > CURSOR_MAX:
-        message = f"Cursor {cursor} is out of range; use a next_cursor from a page."
-        raise ProblemError(
-            422,
-            "VALIDATION_ERROR",
-            "Invalid request",
-            message,
-            errors=[field_error("query.cursor", message, "value_error")],
-        )
     page = await manager.page(
         limit=limit,
-        cursor=cursor,
+        cursor=None if cursor is None else str(cursor),
         state=None if state is None else JobState(state),
         owner=owner_of(request.scope),
     )

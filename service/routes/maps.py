@@ -7,6 +7,7 @@ from typing import Annotated, Any, cast
 
 from fastapi import APIRouter, Header, Path, Query, Request
 from pydantic import TypeAdapter
+from pydantic.json_schema import SkipJsonSchema
 from starlette.responses import Response
 
 from schemas.maps import MapInfo, MapList, MapSource
@@ -76,7 +77,8 @@ async def list_maps(
     request: Request,
     limit: Annotated[int, Query(ge=1, le=500, description="Maps per page.")] = 50,
     cursor: Annotated[
-        str | None, Query(pattern=r"^\d{1,18}$", description="next_cursor of the last page.")
+        str | SkipJsonSchema[None],
+        Query(pattern=r"^\d{1,18}$", description="next_cursor of the last page."),
     ] = None,
 ) -> Response:
     """One page of map summaries; follow ``next_cursor`` for more."""
@@ -97,7 +99,7 @@ async def list_maps(
 async def get_map(
     request: Request,
     map_id: MapId,
-    if_none_match: Annotated[str | None, Header(max_length=8192)] = None,
+    if_none_match: Annotated[str | SkipJsonSchema[None], Header(max_length=8192)] = None,
 ) -> Response:
     """The normalised map, which re-registers to the same id; ``If-None-Match`` → 304."""
     record = await _registry(request).record(map_id)
