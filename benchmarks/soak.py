@@ -189,7 +189,7 @@ async def soak(url: str, rate: float, minutes: float, pid: int, sample_s: float)
     print(
         f"\n{total} requests in {minutes:g} min ({total / (minutes * 60):.1f}/s), "
         f"{len(stats.jobs)} jobs ({lost} not succeeded on read-back), "
-        f"{len(stats.errors)} errors"
+        f"{len(stats.errors)} errors, {late} arrivals skipped (over {MAX_IN_FLIGHT} in flight)"
     )
     for line in stats.errors[:10]:
         print("  error:", line)

@@ -57,11 +57,11 @@ class GridMap(RequestModel):
 
     @model_validator(mode="before")
     @classmethod
-    def _no_null_encoding(cls, data: Any) -> Any:
-        if isinstance(data, dict):
-            for name in ("rows", "cells"):
-                if name in data and data[name] is None:
-                    raise ValueError(f"'{name}' must be a list when given (omit it instead)")
+    def _null_is_absent(cls, data: Any) -> Any:
+        """``"cells": null`` reads as an absent ``cells`` (stored requests and model dumps
+        carry it); the schema shows the two encodings as ``oneOf`` without null."""
+        if isinstance(data, dict) and (data.get("rows", 0) is None or data.get("cells", 0) is None):
+            data = {k: v for k, v in data.items() if not (k in ("rows", "cells") and v is None)}
         return data
 
     @model_validator(mode="after")

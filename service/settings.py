@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import os
+from pathlib import Path
 from typing import Literal
 
 from pydantic import Field
@@ -18,15 +19,15 @@ def cgroup_cpu_limit(root: str = "/sys/fs/cgroup") -> float | None:
     """CPUs the container's CPU quota allows (cgroup v2 ``cpu.max``, v1 ``cfs_quota_us``);
     None when there is no quota."""
     try:
-        quota, period = open(f"{root}/cpu.max").read().split()[:2]
+        quota, period = Path(f"{root}/cpu.max").read_text().split()[:2]
         if quota == "max":
             return None
         return int(quota) / int(period)
     except (OSError, ValueError):
         pass
     try:
-        quota_us = int(open(f"{root}/cpu/cpu.cfs_quota_us").read())
-        period_us = int(open(f"{root}/cpu/cpu.cfs_period_us").read())
+        quota_us = int(Path(f"{root}/cpu/cpu.cfs_quota_us").read_text())
+        period_us = int(Path(f"{root}/cpu/cpu.cfs_period_us").read_text())
     except (OSError, ValueError):
         return None
     return quota_us / period_us if quota_us > 0 and period_us > 0 else None

@@ -75,7 +75,8 @@ def forkserver_died() -> bool:
     if not pid:
         return False
     try:  # not os.waitpid: multiprocessing reaps it itself when it starts a new one
-        state = open(f"/proc/{pid}/stat").read().rsplit(")", 1)[1].split()[0]
+        with open(f"/proc/{pid}/stat") as stat:
+            state = stat.read().rsplit(")", 1)[1].split()[0]
     except OSError:
         return True
     return state in ("Z", "X")

@@ -63,8 +63,11 @@ def test_the_server_enforces_what_the_schema_says(live: LiveServer) -> None:
     r = api.post("/v1/plan", json=no_kind)
     assert r.status_code == 422 and r.json()["errors"][0]["field"] == "map.kind", r.text
     null_cells = grid_request("astar")
-    null_cells["map"]["cells"] = None
-    assert api.post("/v1/plan", json=null_cells).status_code == 422
+    null_cells["map"]["cells"] = None  # read as absent: the rows are the one encoding
+    assert api.post("/v1/plan", json=null_cells).status_code == 200
+    neither = grid_request("astar")
+    del neither["map"]["rows"]
+    assert api.post("/v1/plan", json=neither).status_code == 422
     both = grid_request("astar")
     both["map"]["cells"] = [[0]]
     assert api.post("/v1/plan", json=both).status_code == 422

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import math
 import os
+from pathlib import Path
 
 import pytest
 from pydantic import ValidationError
 
 from service.app import create_app
-from service.settings import Settings, available_cpus
+from service.settings import Settings, available_cpus, cgroup_cpu_limit
 
 
 def test_defaults(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -17,7 +19,25 @@ def test_defaults(monkeypatch: pytest.MonkeyPatch) -> None:
             monkeypatch.delenv(name)
     settings = Settings()
     assert (settings.host, settings.port) == ("127.0.0.1", 8000)
-    assert settings.workers == available_cpus() == len(os.sched_getaffinity(0))
+    quota = cgroup_cpu_limit()
+    expected = len(os.sched_getaffinity(0))
+    if quota is not None:
+        expected = min(expected, max(1, math.ceil(quota)))
+    assert settings.workers == available_cpus() == expected
+
+
+def test_cgroup_cpu_quota_is_read_for_v2_and_v1(tmp_path: Path) -> None:
+    (tmp_path / "cpu.max").write_text("200000 100000\n")
+    assert cgroup_cpu_limit(str(tmp_path)) == 2.0
+    (tmp_path / "cpu.max").write_text("max 100000\n")
+    assert cgroup_cpu_limit(str(tmp_path)) is None
+    (tmp_path / "cpu.max").unlink()
+    (tmp_path / "cpu").mkdir()
+    (tmp_path / "cpu" / "cpu.cfs_quota_us").write_text("150000\n")
+    (tmp_path / "cpu" / "cpu.cfs_period_us").write_text("100000\n")
+    assert cgroup_cpu_limit(str(tmp_path)) == 1.5
+    (tmp_path / "cpu" / "cpu.cfs_quota_us").write_text("-1\n")
+    assert cgroup_cpu_limit(str(tmp_path)) is None
 
 
 def test_environment_overrides(monkeypatch: pytest.MonkeyPatch) -> None:
