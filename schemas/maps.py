@@ -13,7 +13,6 @@ from datetime import datetime
 from typing import Annotated, Any, Literal, Self
 
 from pydantic import BaseModel, ConfigDict, Discriminator, Field, Tag, model_validator
-from pydantic.json_schema import SkipJsonSchema
 
 from schemas.common import Coordinate, Point, RequestModel, StrictInt
 
@@ -34,6 +33,18 @@ Polygon = Annotated[
 ]
 
 
+def _one_of_encodings(schema: dict[str, Any]) -> None:
+    """The published grid schema: exactly one of ``rows`` / ``cells``, each an array (null is
+    accepted as absent, but not advertised)."""
+    schema["oneOf"] = [{"required": ["rows"]}, {"required": ["cells"]}]
+    for name in ("rows", "cells"):
+        prop = schema.get("properties", {}).get(name, {})
+        options = [o for o in prop.pop("anyOf", []) if o.get("type") != "null"]
+        if len(options) == 1:
+            prop.update(options[0])
+        prop.pop("default", None)
+
+
 class GridMap(RequestModel):
     """An occupancy grid, top row first (as drawn, as in Moving AI ``.map`` files)."""
 
@@ -42,18 +53,16 @@ class GridMap(RequestModel):
         default=1.0, strict=True, gt=0, le=1e6, description="Cell edge length in metres."
     )
     origin: Point = Field((0.0, 0.0), description="World position of the grid's bottom-left.")
-    rows: list[Row] | SkipJsonSchema[None] = Field(
+    rows: list[Row] | None = Field(
         default=None,
         max_length=MAX_ROWS,
         description="Rows of Moving AI characters: '.' 'G' free; '@' 'O' 'T' 'W' '#' blocked.",
     )
-    cells: list[CellRow] | SkipJsonSchema[None] = Field(
+    cells: list[CellRow] | None = Field(
         default=None, max_length=MAX_ROWS, description="Rows of 0 (free) / 1 (blocked) cells."
     )
 
-    model_config = ConfigDict(
-        json_schema_extra={"oneOf": [{"required": ["rows"]}, {"required": ["cells"]}]}
-    )
+    model_config = ConfigDict(json_schema_extra=lambda schema, cls: _one_of_encodings(schema))
 
     @model_validator(mode="before")
     @classmethod
