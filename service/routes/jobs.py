@@ -260,6 +260,10 @@ async def job_events(
         record = await manager.get(job_id)
         if record is not None:
             yield _state(record)
+            # a client that subscribes after a fast job ended still gets one progress event
+            # per iteration, from the stored history (as a live client missing some would)
+            for progress in _unreported(record, 0):
+                yield _event("progress", progress)
             for final in _final(record):
                 yield final
         return

@@ -228,6 +228,22 @@ def test_sse_late_client_gets_the_current_state_then_the_result(api: httpx.Clien
     assert events[1][1]["status"] == "SOLVED"
 
 
+def test_sse_late_client_of_an_iterative_job_gets_every_progress_event(
+    api: httpx.Client,
+) -> None:
+    body = grid_request(ITERATIVE, params={"ants": 5, "iterations": 12})
+    job = submit(api, body)
+    done = wait_for(api, job["id"])
+    events = sse_events(api, job["id"])
+    kinds = [k for k, _ in events]
+    assert kinds == ["state"] + ["progress"] * 12 + ["result"]
+    progress = [data for k, data in events if k == "progress"]
+    assert [p["iteration"] for p in progress] == list(range(1, 13))
+    history = done["result"]["convergence"]
+    assert [p["best_length"] for p in progress] == history["best_length"]
+    assert [p["best_walk_length"] for p in progress] == history["best_walk_length"]
+
+
 def test_sse_of_a_running_job_starts_with_its_state_and_ends_with_cancel(
     api: httpx.Client,
 ) -> None:
