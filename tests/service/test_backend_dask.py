@@ -30,7 +30,7 @@ def loop() -> Iterator[Loop]:
     lp.close()
 
 
-WORKER_TTL_S = 3.0  # the scheduler drops a worker whose heartbeats stop this long
+WORKER_TTL_S = 2.0  # the scheduler drops a worker whose heartbeats stop this long
 
 
 @pytest.fixture(scope="module")
@@ -56,22 +56,23 @@ def test_run_returns_the_planners_result(loop: Loop, backend: DaskBackend) -> No
     assert backend.healthy()
 
 
+@pytest.mark.filterwarnings("ignore:Sending large graph")  # the 16 MB grid travels with the task
 def test_a_long_numba_search_does_not_starve_the_workers_heartbeat(
     loop: Loop, backend: DaskBackend
 ) -> None:
     """The numba kernels hold the GIL while they run (no ``nogil``), which would starve the
     worker's event loop (dask#6324). The long ones are resumable and return to Python every
-    chunk (A*/Dijkstra every 8192 expansions, colonies every iteration), so a search that takes
-    several times the worker TTL (here 3 s) leaves the worker alive and the answer arrives."""
-    env = GridEnv.from_rows(["." * 2000] * 2000)
-    problem = Problem(env, (0.5, 0.5), (1999.5, 1999.5))
+    chunk (A*/Dijkstra every 8192 expansions, colonies every iteration), so a search longer
+    than the worker TTL (here 2 s) leaves the worker alive and the answer arrives."""
+    env = GridEnv.from_rows(["." * 4000] * 4000)
+    problem = Problem(env, (0.5, 0.5), (3999.5, 3999.5))
     before = loop.run(worker_pids(backend))
     t0 = time.monotonic()
     result = loop.run(backend.run(task("dijkstra", problem, time_limit_s=120.0)), timeout=180)
     took = time.monotonic() - t0
-    assert result.status is Status.SOLVED and result.expanded >= 3_900_000
+    assert result.status is Status.SOLVED and result.expanded >= 15_900_000
     assert loop.run(worker_pids(backend)) == before  # no worker was dropped or restarted
-    assert took > 3.0  # longer than the TTL (else this proves nothing on a fast machine)
+    assert took > WORKER_TTL_S  # longer than the TTL (else this proves nothing)
 
 
 def test_invalid_input_comes_back_unchanged(loop: Loop, backend: DaskBackend) -> None:

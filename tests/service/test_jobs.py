@@ -41,7 +41,9 @@ def long_request(time_limit_s: float, **fields: Any) -> dict[str, Any]:
         "start": [0.5, 29.5],
         "goal": [29.5, 0.5],
         "algorithm": ITERATIVE,
-        "params": {"ants": 50, "iterations": 10000},
+        # Pure random walks (no pheromone, no heuristic): the learning colony would finish its
+        # 10000 iterations in ~2 s; these take ~20 s, so the job runs until its limit.
+        "params": {"ants": 50, "iterations": 10000, "alpha": 0.0, "beta": 0.0},
         "seed": 3,
         "time_limit_s": time_limit_s,
     }
