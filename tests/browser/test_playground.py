@@ -220,7 +220,11 @@ def test_swagger_try_it_out_runs_an_example(page: Page, server: str) -> None:
     if not block.locator(".try-out").count() or not block.locator(".execute").count():
         block.locator(".opblock-summary").click()
     body = block.locator(".opblock-section-request-body")
-    body.locator(".examples-select select").select_option("polygons_visibility_graph")
+    # Swagger resolves the whole schema before it draws the examples; on a first run (cold
+    # numba caches compiling in the pool beside it) that once took longer than 30 s.
+    examples = body.locator(".examples-select select")
+    examples.wait_for(timeout=4 * TIMEOUT_MS)
+    examples.select_option("polygons_visibility_graph")
     block.locator(".execute").click()
     status = block.locator(".live-responses-table tbody .response-col_status").first
     status.wait_for(timeout=TIMEOUT_MS)
