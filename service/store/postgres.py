@@ -409,30 +409,24 @@ class PostgresJobStore(JobStore, MapStore):
         """Claim the unfinished jobs that are this replica's from an earlier run, nobody's, or
         a replica's whose lease ran out; running ones go back to queued with one more
         ``restarts``. ``SKIP LOCKED``: replicas recovering at once each take different jobs."""
-        now = time.time()
-        async with self.pool.connection() as conn, conn.transaction():
-            cur = await conn.execute(
-                "UPDATE jobs SET owner = %s, lease_until = %s, state = 'queued', "
-                "restarts = restarts + (CASE WHEN state = 'running' THEN 1 ELSE 0 END) "
-                "WHERE id IN (SELECT id FROM jobs WHERE state IN ('queued', 'running') "
-                "AND (owner IS NULL OR owner = %s OR lease_until < %s) "
-                "ORDER BY seq FOR UPDATE SKIP LOCKED) "
-                f"RETURNING {_COLUMNS}",
-                (self.replica, now + self.lease_s, self.replica, now),
-            )
-            rows = await cur.fetchall()
-        return sorted((_record(r) for r in rows), key=lambda r: r.seq)
+        return await self._claim("owner IS NULL OR owner = %s OR lease_until < %s")
 
     async def adopt(self) -> list[JobRecord]:
         """``recover`` for a running replica: only the jobs of replicas whose lease ran out."""
+        return await self._claim(
+            "owner IS DISTINCT FROM %s AND (owner IS NULL OR lease_until < %s)"
+        )
+
+    async def _claim(self, which: str) -> list[JobRecord]:
+        """Take the unfinished jobs ``which`` (a fixed clause of this module, with this
+        replica's name and the time as its two parameters) and queue them under a fresh lease."""
         now = time.time()
         async with self.pool.connection() as conn, conn.transaction():
             cur = await conn.execute(
                 "UPDATE jobs SET owner = %s, lease_until = %s, state = 'queued', "
                 "restarts = restarts + (CASE WHEN state = 'running' THEN 1 ELSE 0 END) "
                 "WHERE id IN (SELECT id FROM jobs WHERE state IN ('queued', 'running') "
-                "AND owner IS DISTINCT FROM %s AND (owner IS NULL OR lease_until < %s) "
-                "ORDER BY seq FOR UPDATE SKIP LOCKED) "
+                f"AND ({which}) ORDER BY seq FOR UPDATE SKIP LOCKED) "
                 f"RETURNING {_COLUMNS}",
                 (self.replica, now + self.lease_s, self.replica, now),
             )
