@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from abc import ABC, abstractmethod
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
@@ -109,6 +109,44 @@ class MapStore(ABC):
 
 class MapLimitReached(Exception):
     """The store holds its maximum number of maps."""
+
+
+# The job columns every SQL store selects, in the order ``job_from_row`` reads them.
+JOB_COLUMNS = (
+    "seq, id, algorithm, request, request_hash, idempotency_key, state, created_at, started_at, "
+    "finished_at, expires_at, attempts, worker_deaths, restarts, api_key, cancel_requested, "
+    "progress, result, error"
+)
+
+
+def job_from_row(row: Sequence[Any], decode: Callable[[Any], Any]) -> JobRecord:
+    """A ``JOB_COLUMNS`` row as a record; ``decode`` turns a stored JSON column (never None)
+    into its dict (SQLite stores text, PostgreSQL's JSONB arrives decoded)."""
+
+    def json_column(value: Any) -> Any:
+        return None if value is None else decode(value)
+
+    return JobRecord(
+        seq=int(row[0]),
+        id=row[1],
+        algorithm=row[2],
+        request=decode(row[3]),
+        request_hash=row[4],
+        idempotency_key=row[5],
+        state=JobState(row[6]),
+        created_at=row[7],
+        started_at=row[8],
+        finished_at=row[9],
+        expires_at=row[10],
+        attempts=row[11],
+        worker_deaths=row[12],
+        restarts=row[13],
+        owner=row[14],
+        cancel_requested=bool(row[15]),
+        progress=json_column(row[16]),
+        result=json_column(row[17]),
+        error=json_column(row[18]),
+    )
 
 
 class JobStore(ABC):

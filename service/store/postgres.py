@@ -24,6 +24,7 @@ from psycopg.types.json import Jsonb
 from psycopg_pool import AsyncConnectionPool
 
 from service.store.base import (
+    JOB_COLUMNS,
     TERMINAL,
     JobRecord,
     JobState,
@@ -33,6 +34,7 @@ from service.store.base import (
     MapRecord,
     MapStore,
     Page,
+    job_from_row,
 )
 
 # Migrations, in order; each runs once per database (``schema_migrations`` remembers).
@@ -90,11 +92,7 @@ _MAP_COLUMNS = "seq, id, kind, summary, body, bytes, created_at"
 _MAP_LOCK = 0x6D617073  # advisory lock id ("maps"): registration count and delete checks
 _MIGRATION_LOCK = 0x706C616E  # advisory lock id ("plan")
 
-_COLUMNS = (
-    "seq, id, algorithm, request, request_hash, idempotency_key, state, created_at, started_at, "
-    "finished_at, expires_at, attempts, worker_deaths, restarts, api_key, cancel_requested, "
-    "progress, result, error"
-)
+_COLUMNS = JOB_COLUMNS
 _LIVE = "(expires_at IS NULL OR expires_at > %s)"
 
 
@@ -103,27 +101,7 @@ def _json(value: dict[str, Any] | None) -> Jsonb | None:
 
 
 def _record(row: TupleRow) -> JobRecord:
-    return JobRecord(
-        seq=int(row[0]),
-        id=row[1],
-        algorithm=row[2],
-        request=row[3],
-        request_hash=row[4],
-        idempotency_key=row[5],
-        state=JobState(row[6]),
-        created_at=row[7],
-        started_at=row[8],
-        finished_at=row[9],
-        expires_at=row[10],
-        attempts=row[11],
-        worker_deaths=row[12],
-        restarts=row[13],
-        owner=row[14],
-        cancel_requested=bool(row[15]),
-        progress=row[16],
-        result=row[17],
-        error=row[18],
-    )
+    return job_from_row(row, lambda value: value)  # JSONB arrives decoded
 
 
 def _map_record(row: TupleRow) -> MapRecord:

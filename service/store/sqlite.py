@@ -27,6 +27,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from service.store.base import (
+    JOB_COLUMNS,
     TERMINAL,
     JobRecord,
     JobState,
@@ -36,6 +37,7 @@ from service.store.base import (
     MapRecord,
     MapStore,
     Page,
+    job_from_row,
 )
 
 T = TypeVar("T")
@@ -98,11 +100,7 @@ _MAP_IN_USE = (
     "AND json_extract(request, '$.map.id') = ? LIMIT 1"
 )
 
-_COLUMNS = (
-    "seq, id, algorithm, request, request_hash, idempotency_key, state, created_at, started_at, "
-    "finished_at, expires_at, attempts, worker_deaths, restarts, api_key, cancel_requested, "
-    "progress, result, error"
-)
+_COLUMNS = JOB_COLUMNS
 _LIVE = "(expires_at IS NULL OR expires_at > ?)"
 
 
@@ -125,28 +123,12 @@ def _deliver(answers: list[tuple[asyncio.Future[Any], Any, BaseException | None]
             future.set_result(value)
 
 
+def _decode_json(text: str) -> Any:
+    return json.loads(text)
+
+
 def _record(row: tuple[Any, ...]) -> JobRecord:
-    return JobRecord(
-        seq=row[0],
-        id=row[1],
-        algorithm=row[2],
-        request=json.loads(row[3]),
-        request_hash=row[4],
-        idempotency_key=row[5],
-        state=JobState(row[6]),
-        created_at=row[7],
-        started_at=row[8],
-        finished_at=row[9],
-        expires_at=row[10],
-        attempts=row[11],
-        worker_deaths=row[12],
-        restarts=row[13],
-        owner=row[14],
-        cancel_requested=bool(row[15]),
-        progress=_loads(row[16]),
-        result=_loads(row[17]),
-        error=_loads(row[18]),
-    )
+    return job_from_row(row, _decode_json)
 
 
 def _map_record(row: tuple[Any, ...]) -> MapRecord:
