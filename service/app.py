@@ -202,6 +202,15 @@ SECURITY_SCHEMES = {
 }
 
 
+# What BodyLimit, the gzip Inflater and the JSON readers answer for any operation with a body.
+BODY_PROBLEMS = {
+    "400": "BAD_REQUEST: the body sent with Content-Encoding: gzip is not valid gzip.",
+    "408": "REQUEST_TIMEOUT: the client stopped sending the body (PLANNER_BODY_TIMEOUT_S).",
+    "413": "CONTENT_TOO_LARGE: the (inflated) body is over PLANNER_MAX_BODY_BYTES.",
+    "415": "UNSUPPORTED_MEDIA_TYPE: the body is not JSON (Content-Type application/json).",
+}
+
+
 def _add_security(schema: dict[str, Any]) -> None:
     """Every /v1 operation takes an API key, as a bearer token or an X-API-Key header; 401
     without one when keys are configured (a service without keys ignores them)."""
@@ -229,6 +238,15 @@ def _add_security(schema: dict[str, Any]) -> None:
                         content["schema"] = problem
             if name.startswith("/v1") and method == "post":
                 operation.setdefault("responses", {}).setdefault("404", map_not_found)
+            if "requestBody" in operation:  # the body layers answer these before any route
+                for status, description in BODY_PROBLEMS.items():
+                    operation["responses"].setdefault(
+                        status,
+                        {
+                            "description": description,
+                            "content": {PROBLEM_JSON: {"schema": problem}},
+                        },
+                    )
         if not name.startswith("/v1"):
             continue
         for operation in path.values():

@@ -54,7 +54,7 @@ def test_schema_states_kind_one_of_and_cursor_bound(live: LiveServer) -> None:
     [cursor] = [
         p for p in schema["paths"]["/v1/jobs"]["get"]["parameters"] if p["name"] == "cursor"
     ]
-    assert "2**63-1" == "2**63-1" and str(2**63 - 1) in str(cursor["schema"])
+    assert cursor["schema"]["maximum"] == 2**63 - 1
 
 
 def test_the_server_enforces_what_the_schema_says(live: LiveServer) -> None:
@@ -75,6 +75,28 @@ def test_the_server_enforces_what_the_schema_says(live: LiveServer) -> None:
     assert api.get("/v1/jobs", params={"cursor": str(2**63 - 1)}).status_code == 200
     r = api.get("/v1/jobs", params={"cursor": str(2**63)})
     assert r.status_code == 422 and r.json()["code"] == "VALIDATION_ERROR"
+
+
+def test_every_answer_of_the_body_layers_is_documented(live: LiveServer) -> None:
+    """An over-limit or non-JSON body is refused before any route runs, so every operation that
+    takes a body documents 413 and 415 (a schema-valid 400 kB job once got an undocumented 413)."""
+    schema = live.client.get("/openapi.json").json()
+    operations = [
+        (path, method, op)
+        for path, item in schema["paths"].items()
+        for method, op in item.items()
+        if "requestBody" in op
+    ]
+    assert {path for path, _, _ in operations} >= {"/v1/plan", "/v1/jobs", "/v1/mapf"}
+    too_big = b'{"pad": "' + b"x" * 200_001 + b'"}'  # TEST_LIMITS max_body_bytes = 200_000
+    for path, method, op in operations:
+        headers = {"Content-Type": "application/json"}
+        r = live.client.request(method, path, content=too_big, headers=headers)
+        assert r.status_code == 413 and r.json()["code"] == "CONTENT_TOO_LARGE", (path, r.text)
+        r = live.client.request(method, path, content=b"x,y", headers={"Content-Type": "text/csv"})
+        assert r.status_code in (413, 415, 422), (path, r.status_code)
+        for status in (413, r.status_code):
+            assert str(status) in op["responses"], (path, status, sorted(op["responses"]))
 
 
 @pytest.mark.parametrize(
@@ -147,7 +169,9 @@ def test_schemathesis_finds_no_failure(live: LiveServer, tmp_path: Path) -> None
         cwd=tmp_path,
     )
     (tmp_path / "schemathesis.txt").write_text(result.stdout)
-    report = result.stdout[-6000:]
+    # Lines cut to 300 characters: a failing case's curl line can carry a 400 kB body, which
+    # would otherwise push the status code and the check's name out of the report.
+    report = "\n".join(line[:300] for line in result.stdout.splitlines())[-8000:]
     # 0 failures of any check, every generated case passed. Schemathesis's own "Schema
     # Error"s (it rewrites the 3.1 tuple ``prefixItems`` of two response models into a form
     # its validator refuses) and flaky-generation "Runtime Error"s are errors of the tool,
