@@ -155,7 +155,7 @@ def test_schemathesis_finds_no_failure(live: LiveServer, tmp_path: Path) -> None
             "--max-response-time",
             "60",  # a shared 2-core machine: MAPF searches sometimes pass 10 s
             "--seed",
-            "12",
+            os.environ.get("PLANNER_SCHEMATHESIS_SEED", "12"),
             "--workers",
             "2",
             "--suppress-health-check",
