@@ -25,20 +25,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planners.aco.core import DEPOSITS, ColonyRules, Learning, run_colony
-from planners.aco.lattice import (
-    detour_heuristic,
-    finisher,
-    grid_result,
-    lattice,
-    trivial_result,
-)
+from planners.aco.core import ColonyRules
+from planners.aco.lattice import GridColonyParams, Lattice, detour_heuristic, plan_colony
 from planners.params import param
 from planners.problem import Budget, PlanResult, Problem
 
 
 @dataclass(frozen=True)
-class AcoParams:
+class AcoParams(GridColonyParams):
     ants: int = param(20, doc="Ants per iteration (seed 002: m).", ge=1, le=1000)
     iterations: int = param(100, doc="Colony iterations (seed 002: nc_max).", ge=1, le=10000)
     alpha: float = param(1.0, doc="Pheromone exponent α (seed 002: α).", ge=0.0, le=20.0)
@@ -64,12 +58,6 @@ class AcoParams:
     tau0: float = param(
         1.0, doc="Initial pheromone per cell, τ(0) = C of seed 002.", gt=0.0, le=1e6
     )
-    pheromone: str = param(
-        "edge",
-        doc="Where pheromone lives: 'cell' (seed 002: τ of grid (i, j); the paper option) or "
-        "'edge' (per directed move; our default: per-cell τ carries no direction).",
-        choices=("cell", "edge"),
-    )
     smooth: bool = param(
         False,
         doc="Apply line-of-sight secondary optimisation to the best "
@@ -81,30 +69,6 @@ class AcoParams:
         "nearly uniform far from the goal) or 'detour' η_ij = exp(−(c_ij + h_j − h_i)/r), h "
         "the octile (4-connected: Manhattan) distance to the goal (our extension, scale-free).",
         choices=("detour", "goal_distance"),
-    )
-    deposit: str = param(
-        "mmas",
-        doc="Who deposits (our extension; 'paper' = seed 002: every arriving ant deposits "
-        "Q/L_k): 'iteration_best', 'best_so_far' or 'mmas' (MAX-MIN: iteration-best, every "
-        "5th iteration the best-so-far walk, τ within [tau_ratio·τ_max, τ_max], τ_max = "
-        "Q/(evaporation·L_best)).",
-        choices=DEPOSITS,
-    )
-    tau_ratio: float = param(
-        0.001, doc="τ_min / τ_max of the MAX-MIN bounds (deposit 'mmas').", gt=0.0, le=1.0
-    )
-    restart_after: int = param(
-        0,
-        doc="Reset the pheromone after this many iterations without a shorter walk (our "
-        "extension; 0 = never, as in seed 002).",
-        ge=0,
-        le=10000,
-    )
-    dead_end: str = param(
-        "backtrack",
-        doc="An ant with no allowed neighbour: 'discard' it for the iteration (seed 002 does "
-        "not say; the paper option) or 'backtrack' (step back, the dead end stays tabu).",
-        choices=("backtrack", "discard"),
     )
 
 
@@ -141,42 +105,20 @@ def classic_rules(
     )
 
 
-def learning(params: AcoParams) -> Learning:
-    return Learning(
-        deposit=params.deposit,
-        adaptive_bounds=params.deposit == "mmas",
-        tau_ratio=params.tau_ratio,
-        restart_after=params.restart_after,
-        backtrack=params.dead_end == "backtrack",
-    )
-
-
 def plan(
     problem: Problem, params: AcoParams, *, rng: np.random.Generator, budget: Budget
 ) -> PlanResult:
-    lat = lattice(problem)
-    if lat.graph.start == lat.graph.goal:
-        return trivial_result(lat)
-    detour = detour_heuristic(lat, params.beta) if params.heuristic == "detour" else None
-    rules = classic_rules(
-        lat.goal_distance(),
-        lat.targets(),
-        lat.graph.neighbours >= 0,
-        lat.env.resolution,
-        params,
-        detour,
+    def rules(lat: Lattice) -> ColonyRules:
+        detour = detour_heuristic(lat, params.beta) if params.heuristic == "detour" else None
+        return classic_rules(
+            lat.goal_distance(),
+            lat.targets(),
+            lat.graph.neighbours >= 0,
+            lat.env.resolution,
+            params,
+            detour,
+        )
+
+    return plan_colony(
+        problem, params, rules, smooth=params.smooth, refine=problem.refine, rng=rng, budget=budget
     )
-    stop = budget.should_stop
-    run = run_colony(
-        lat.graph,
-        rules,
-        ants=params.ants,
-        iterations=params.iterations,
-        alpha=params.alpha,
-        evaporation=params.evaporation,
-        rng=rng,
-        budget=budget,
-        learning=learning(params),
-        finish=finisher(lat, smooth=params.smooth, refine=problem.refine, stop=stop),
-    )
-    return grid_result(lat, run, iterations=params.iterations)

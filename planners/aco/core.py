@@ -90,6 +90,9 @@ class Learning:
     - ``backtrack``: an ant at a dead end steps back instead of being discarded.
     - ``finish_top``: how many of each iteration's shortest distinct walks go through
       ``finish`` (the planner's smoothing); the answer is the shortest final stage.
+    - ``learn_final``: the iteration-best deposit goes to the walk with the shortest final
+      stage among those ``finish_top`` (otherwise to the shortest walk); with
+      ``finish_top = 1`` the two are the same walk.
     """
 
     deposit: str = "paper"
@@ -99,6 +102,7 @@ class Learning:
     restart_after: int = 0
     backtrack: bool = False
     finish_top: int = 1
+    learn_final: bool = False
 
 
 PAPER = Learning()
@@ -173,7 +177,7 @@ def run_colony(
     best_walk_nodes: np.ndarray | None = None
     best_walk_slots: np.ndarray | None = None
     best_walk_amount = 0.0
-    seen: set[bytes] = set()
+    seen: dict[bytes, float] = {}  # final stage of every walk passed through finish
     stopped: Status | None = None
     top_amount = 0.0  # largest single deposit so far (adaptive bounds)
     since_better, restarts = 0, 0
@@ -215,7 +219,7 @@ def run_colony(
         path_len = np.diff(offset)
         arrived = path_len > 0
         amounts = np.zeros(ants)
-        winner = -1
+        winner = learner = -1
         improved = False
         if arrived.any():
             amounts[arrived] = rules.deposit(lengths[arrived], turns[arrived], k, rng)
@@ -227,15 +231,21 @@ def run_colony(
             if lengths[winner] < best_walk - 1e-12:
                 best_walk = float(lengths[winner])
                 improved = True
+            learner, learner_final = winner, np.inf
             for ant in ranked[: learning.finish_top]:
                 walk = nodes[offset[ant] : offset[ant + 1]]
                 key = walk.tobytes()
                 if key in seen:
+                    final = seen[key]
+                    if final < learner_final:
+                        learner, learner_final = int(ant), final
                     continue
-                seen.add(key)
                 final, payload = (
                     (float(lengths[ant]), None) if finish is None else finish(walk.astype(np.int64))
                 )
+                seen[key] = final
+                if final < learner_final:
+                    learner, learner_final = int(ant), final
                 if final < best_length - 1e-12:
                     best_length, best_payload = final, payload
                     best_turns = int(turns[ant])
@@ -248,7 +258,9 @@ def run_colony(
                     improved = True
             history.iteration_best[it] = lengths[winner]
             history.mean_length[it] = lengths[arrived].mean()
-        amounts = _who_deposits(learning, amounts, arrived, winner, k)
+        amounts = _who_deposits(
+            learning, amounts, arrived, learner if learning.learn_final else winner, k
+        )
         if learning.adaptive_bounds:  # MAX–MIN adds pheromone; a negative Δτ counts as none
             np.maximum(amounts, 0.0, out=amounts)
         tau *= 1.0 - evaporation

@@ -32,25 +32,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 from scipy import ndimage
 
-from planners.aco.core import DEPOSITS, ColonyRules, Learning, run_colony
-from planners.aco.lattice import (
-    Lattice,
-    detour_heuristic,
-    finisher,
-    grid_result,
-    lattice,
-    trivial_result,
-)
+from planners.aco.core import ColonyRules
+from planners.aco.lattice import GridColonyParams, Lattice, detour_heuristic, plan_colony
 from planners.params import param
 from planners.problem import Budget, InvalidInput, PlanResult, Problem
 
-PHEROMONE_SHAPES = ("seed", "corridor", "uniform")
+PHEROMONE_SHAPES = ("seed", "corridor", "uniform", "descent")
 
 
 @dataclass(frozen=True)
-class AcoHybridParams:
+class AcoHybridParams(GridColonyParams):
     ants: int = param(50, doc="Ants per iteration (seed 004: M).", ge=1, le=1000)
     iterations: int = param(100, doc="Colony iterations (seed 004: k_max).", ge=1, le=10000)
     alpha: float = param(1.0, doc="Pheromone exponent α.", ge=0.0, le=20.0)
@@ -117,14 +111,11 @@ class AcoHybridParams:
     initial_pheromone: str = param(
         "seed",
         doc="Initial pheromone: 'seed' T(|sin 2πx/W| + |sin 2πy/H|) + τ_floor as "
-        "printed, 'corridor' (Gaussian around the segment S–G) or 'uniform' T + τ_floor.",
+        "printed, 'corridor' (Gaussian around the segment S–G), 'descent' (Gaussian around "
+        "the greedy descent of the potential field from S, up to its first dead end) or "
+        "'uniform' T + τ_floor; the ratio of the largest to the smallest is (T + τ_floor) / "
+        "τ_floor.",
         choices=PHEROMONE_SHAPES,
-    )
-    pheromone: str = param(
-        "edge",
-        doc="Where pheromone is stored: 'cell' (seed 004's grid τ; the paper option) or 'edge' "
-        "(per directed move; our default).",
-        choices=("cell", "edge"),
     )
     smooth: bool = param(
         True,
@@ -144,29 +135,13 @@ class AcoHybridParams:
         "distance to the goal (our extension, scale-free); both times A(θ1), raised to β.",
         choices=("detour", "paper"),
     )
-    deposit: str = param(
-        "mmas",
-        doc="Who deposits Δτ (our extension; 'paper' = seed 004: every arriving ant): "
-        "'iteration_best', 'best_so_far' or 'mmas' (MAX-MIN: iteration-best, every 5th "
-        "iteration the best-so-far walk, τ within [tau_ratio·τ_max, τ_max] with τ_max = "
-        "Δτ_best/evaporation; tau_min/tau_max then do not apply).",
-        choices=DEPOSITS,
-    )
-    tau_ratio: float = param(
-        0.001, doc="τ_min / τ_max of the MAX-MIN bounds (deposit 'mmas').", gt=0.0, le=1.0
-    )
-    restart_after: int = param(
-        0,
-        doc="Reset the pheromone after this many iterations without a shorter walk (our "
-        "extension; 0 = never, as in seed 004).",
-        ge=0,
-        le=10000,
-    )
-    dead_end: str = param(
-        "backtrack",
-        doc="An ant with no allowed neighbour: 'discard' it (the paper option) or "
-        "'backtrack' (step back, the dead end stays tabu).",
-        choices=("backtrack", "discard"),
+    field_norm: str = param(
+        "printed",
+        doc="Attraction of the field: 'printed' F_att = k_a·(goal − x), which grows with the "
+        "distance and dwarfs the repulsion (≤ 0.67·k_r one cell from an obstacle), or 'unit' "
+        "F_att = k_a·unit(goal − x), so that the repulsion competes with it; F̂ = |F|/max|F| "
+        "either way (measured in docs/algorithms.md).",
+        choices=("printed", "unit"),
     )
 
 
@@ -208,6 +183,49 @@ def _segment_distance(
     return np.hypot(x - (ax + t * dx), y - (ay + t * dy))
 
 
+def descent_pheromone(lat: Lattice, force: np.ndarray, params: AcoHybridParams) -> np.ndarray:
+    """``(n,)`` initial pheromone ``T·exp(−dist(cell, descent)²/(2σ²)) + τ_floor`` around the
+    potential field's greedy descent from the start (``descend``), σ = ``corridor_sigma``."""
+    f = force[lat.cells[:, 0], lat.cells[:, 1]]
+    moves = np.column_stack([lat.offsets[:, 1], -lat.offsets[:, 0]]).astype(float)
+    moves /= np.hypot(moves[:, 0], moves[:, 1])[:, None]
+    score = f @ moves.T
+    walk = descend(lat.graph.neighbours, score, lat.graph.start, lat.graph.goal)
+    h, w = lat.env.shape
+    mask = np.ones((h, w), dtype=bool)
+    mask[lat.cells[walk, 0], lat.cells[walk, 1]] = False
+    dist = ndimage.distance_transform_edt(mask)
+    level = np.exp(-(dist**2) / (2 * params.corridor_sigma**2))
+    return np.asarray(params.T * level[lat.cells[:, 0], lat.cells[:, 1]] + params.tau_floor)
+
+
+@njit(cache=True)
+def descend(neighbours: np.ndarray, score: np.ndarray, start: int, goal: int) -> np.ndarray:
+    """Node ids of the greedy walk from ``start`` along the best-scored unvisited move (even
+    against the force; ``score[i, k]``: the force at i projected on slot k) until the goal or
+    a node with no unvisited move."""
+    n, k_slots = neighbours.shape
+    seen = np.zeros(n, dtype=np.bool_)
+    out = np.empty(n, dtype=np.int64)
+    cur = start
+    m = 0
+    while True:
+        out[m] = cur
+        m += 1
+        seen[cur] = True
+        if cur == goal:
+            break
+        best, pick = -np.inf, -1
+        for k in range(k_slots):
+            j = neighbours[cur, k]
+            if j >= 0 and not seen[j] and score[cur, k] > best:
+                best, pick = score[cur, k], j
+        if pick < 0:
+            break
+        cur = pick
+    return out[:m]
+
+
 def angle_factor(offsets: np.ndarray, eps_turn: float) -> np.ndarray:
     """``(K + 1, K)`` table of ``A(θ1) = max(cos θ1, ε_turn)``; row ``p + 1`` is the previous
     slot ``p``, row 0 the first move (θ1 = 0, A = 1)."""
@@ -219,7 +237,13 @@ def angle_factor(offsets: np.ndarray, eps_turn: float) -> np.ndarray:
 
 
 def potential_field(
-    blocked: np.ndarray, goal: tuple[int, int], *, k_a: float, k_r: float, D0: float
+    blocked: np.ndarray,
+    goal: tuple[int, int],
+    *,
+    k_a: float,
+    k_r: float,
+    D0: float,
+    unit: bool = False,
 ) -> np.ndarray:
     """``(H, W, 2)`` force ``F = F_att + F_rep`` at every cell centre in world axes (x right,
     y up), cell units. ``F_att = k_a (goal − x)``; from the nearest blocked cell ``o`` at
@@ -228,6 +252,9 @@ def potential_field(
     h, w = blocked.shape
     rows, cols = np.mgrid[0:h, 0:w].astype(float)
     force = np.stack([k_a * (goal[1] - cols), k_a * (rows - goal[0])], axis=-1)
+    if unit:
+        norm = np.hypot(force[..., 0], force[..., 1])
+        force /= np.where(norm > 0, norm / k_a if k_a > 0 else 1.0, 1.0)[..., None]
     if blocked.any():
         dist, (orow, ocol) = ndimage.distance_transform_edt(~blocked, return_indices=True)
         near = (dist > 0) & (dist <= D0)
@@ -275,16 +302,6 @@ def hybrid_rules(lat: Lattice, params: AcoHybridParams) -> ColonyRules:
     env, graph = lat.env, lat.graph
     start = (int(lat.cells[graph.start, 0]), int(lat.cells[graph.start, 1]))
     goal = (int(lat.cells[graph.goal, 0]), int(lat.cells[graph.goal, 1]))
-    tau0 = initial_pheromone(
-        env.shape,
-        params.initial_pheromone,
-        T=params.T,
-        tau_floor=params.tau_floor,
-        start=start,
-        goal=goal,
-        sigma=params.corridor_sigma,
-    )
-    cell_tau = tau0[lat.cells[:, 0], lat.cells[:, 1]]
     valid = graph.neighbours >= 0
     d_goal = lat.goal_distance()
     if params.heuristic == "paper":
@@ -293,7 +310,27 @@ def hybrid_rules(lat: Lattice, params: AcoHybridParams) -> ColonyRules:
         )
     else:
         heuristic = detour_heuristic(lat, params.beta)
-    force = potential_field(env.blocked, goal, k_a=params.k_a, k_r=params.k_r, D0=params.D0)
+    force = potential_field(
+        env.blocked,
+        goal,
+        k_a=params.k_a,
+        k_r=params.k_r,
+        D0=params.D0,
+        unit=params.field_norm == "unit",
+    )
+    if params.initial_pheromone == "descent":
+        cell_tau = descent_pheromone(lat, force, params)
+    else:
+        tau0 = initial_pheromone(
+            env.shape,
+            params.initial_pheromone,
+            T=params.T,
+            tau_floor=params.tau_floor,
+            start=start,
+            goal=goal,
+            sigma=params.corridor_sigma,
+        )
+        cell_tau = tau0[lat.cells[:, 0], lat.cells[:, 1]]
 
     def deposit(
         lengths: np.ndarray, turns: np.ndarray, k: int, rng: np.random.Generator
@@ -311,16 +348,6 @@ def hybrid_rules(lat: Lattice, params: AcoHybridParams) -> ColonyRules:
     )
 
 
-def learning(params: AcoHybridParams) -> Learning:
-    return Learning(
-        deposit=params.deposit,
-        adaptive_bounds=params.deposit == "mmas",
-        tau_ratio=params.tau_ratio,
-        restart_after=params.restart_after,
-        backtrack=params.dead_end == "backtrack",
-    )
-
-
 def plan(
     problem: Problem, params: AcoHybridParams, *, rng: np.random.Generator, budget: Budget
 ) -> PlanResult:
@@ -330,20 +357,12 @@ def plan(
             f"({params.tau_max!r}).",
             field="params.tau_min",
         )
-    lat = lattice(problem)
-    if lat.graph.start == lat.graph.goal:
-        return trivial_result(lat)
-    refine = params.refine or problem.refine
-    run = run_colony(
-        lat.graph,
-        hybrid_rules(lat, params),
-        ants=params.ants,
-        iterations=params.iterations,
-        alpha=params.alpha,
-        evaporation=params.evaporation,
+    return plan_colony(
+        problem,
+        params,
+        lambda lat: hybrid_rules(lat, params),
+        smooth=params.smooth,
+        refine=params.refine or problem.refine,
         rng=rng,
         budget=budget,
-        learning=learning(params),
-        finish=finisher(lat, smooth=params.smooth, refine=refine, stop=budget.should_stop),
     )
-    return grid_result(lat, run, iterations=params.iterations)

@@ -15,10 +15,125 @@ from dataclasses import dataclass
 import numpy as np
 
 from planners import metrics
-from planners.aco.core import ColonyGraph, ColonyRun, FinishRule
+from planners.aco.core import (
+    DEPOSITS,
+    ColonyGraph,
+    ColonyRules,
+    ColonyRun,
+    FinishRule,
+    Learning,
+    run_colony,
+)
 from planners.grid import GridEnv, motion_offsets
-from planners.problem import Convergence, Motion, PlanResult, Problem, RawPath, Stage, Status
+from planners.params import param
+from planners.problem import (
+    Budget,
+    Convergence,
+    Motion,
+    PlanResult,
+    Problem,
+    RawPath,
+    Stage,
+    Status,
+)
 from planners.stages import line_of_sight, refine_grid_path, vertex_cells
+
+
+@dataclass(frozen=True)
+class GridColonyParams:
+    """The learning options both grid colonies (``aco``, ``aco_hybrid``) share, declared once;
+    each planner's params class extends it (our extensions of issue 9, each with the seed's
+    reading as an option). The colony size (``ants`` … ``evaporation``) is declared by each
+    subclass with its seed's defaults and docs."""
+
+    ants: int
+    iterations: int
+    alpha: float
+    evaporation: float
+    pheromone: str = param(
+        "edge",
+        doc="Where pheromone lives: 'cell' (τ of a grid cell, as seeds 002 and 004 store it; "
+        "the paper option) or 'edge' (per directed move; our default: per-cell τ carries no "
+        "direction, so ants cannot learn the way out of a pocket).",
+        choices=("cell", "edge"),
+    )
+    deposit: str = param(
+        "mmas",
+        doc="Who deposits Δτ (our extension; 'paper' = the seed: every arriving ant): "
+        "'iteration_best', 'best_so_far' or 'mmas' (MAX-MIN: iteration-best, every 5th "
+        "iteration the best-so-far walk, τ within [tau_ratio·τ_max, τ_max] with τ_max = "
+        "Δτ_best/evaporation; a negative Δτ adds nothing; aco_hybrid's tau_min/tau_max then "
+        "do not apply).",
+        choices=DEPOSITS,
+    )
+    tau_ratio: float = param(
+        0.001, doc="τ_min / τ_max of the MAX-MIN bounds (deposit 'mmas').", gt=0.0, le=1.0
+    )
+    restart_after: int = param(
+        0,
+        doc="Reset the pheromone after this many iterations without a shorter walk (our "
+        "extension; 0 = never, as in the seeds).",
+        ge=0,
+        le=10000,
+    )
+    dead_end: str = param(
+        "backtrack",
+        doc="An ant with no allowed neighbour: 'discard' it for the iteration (the paper "
+        "option; the seeds do not say) or 'backtrack' (step back, the dead end stays tabu).",
+        choices=("backtrack", "discard"),
+    )
+    candidates: int = param(
+        1,
+        doc="How many of each iteration's shortest distinct walks go through the final stage "
+        "(smoothing, refine); the iteration-best deposit goes to the one whose final stage is "
+        "shortest, so the colony learns what it returns (our extension; 1 = the shortest walk, "
+        "as in the seeds).",
+        ge=1,
+        le=50,
+    )
+
+
+def learning(params: GridColonyParams) -> Learning:
+    """The ``Learning`` of a grid colony's params."""
+    return Learning(
+        deposit=params.deposit,
+        adaptive_bounds=params.deposit == "mmas",
+        tau_ratio=params.tau_ratio,
+        restart_after=params.restart_after,
+        backtrack=params.dead_end == "backtrack",
+        finish_top=params.candidates,
+        learn_final=True,
+    )
+
+
+def plan_colony(
+    problem: Problem,
+    params: GridColonyParams,
+    rules: Callable[[Lattice], ColonyRules],
+    *,
+    smooth: bool,
+    refine: bool,
+    rng: np.random.Generator,
+    budget: Budget,
+) -> PlanResult:
+    """Run a grid colony on ``problem``: its lattice, ``rules(lattice)``, ``run_colony`` with
+    the ``finisher`` of ``smooth``/``refine``, and the grid result."""
+    lat = lattice(problem)
+    if lat.graph.start == lat.graph.goal:
+        return trivial_result(lat)
+    run = run_colony(
+        lat.graph,
+        rules(lat),
+        ants=params.ants,
+        iterations=params.iterations,
+        alpha=params.alpha,
+        evaporation=params.evaporation,
+        rng=rng,
+        budget=budget,
+        learning=learning(params),
+        finish=finisher(lat, smooth=smooth, refine=refine, stop=budget.should_stop),
+    )
+    return grid_result(lat, run, iterations=params.iterations)
 
 
 @dataclass(frozen=True)

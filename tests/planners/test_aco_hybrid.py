@@ -90,6 +90,36 @@ def test_potential_field_vectors_on_a_tiny_map() -> None:
     assert short[2, 3] == pytest.approx([0.0, 2.0])  # D = √5 > D0: no repulsion
 
 
+def test_unit_attraction_has_magnitude_k_a_everywhere() -> None:
+    blocked = np.zeros((5, 5), dtype=bool)
+    force = hybrid.potential_field(blocked, (0, 4), k_a=2.0, k_r=1.0, D0=3.0, unit=True)
+    norm = np.hypot(force[..., 0], force[..., 1])
+    assert norm[0, 4] == 0.0  # at the goal
+    assert np.delete(norm.ravel(), 4) == pytest.approx(2.0)
+    assert force[4, 0] == pytest.approx([2.0 / math.sqrt(2), 2.0 / math.sqrt(2)])
+
+
+def test_descent_pheromone_follows_the_field_and_stops_at_a_dead_end() -> None:
+    # Open 3×6 map, start (1, 0), goal (1, 5): the descent is the straight row.
+    env = GridEnv.from_rows(["......", "......", "......"])
+    lat = grid_lattice(env, Motion(), (1, 0), (1, 5))
+    params = hybrid.AcoHybridParams(T=1.0, tau_floor=0.1, corridor_sigma=1.0)
+    force = hybrid.potential_field(env.blocked, (1, 5), k_a=1.0, k_r=0.0, D0=3.0)
+    tau = hybrid.descent_pheromone(lat, force, params)
+    on_row = lat.cells[:, 0] == 1
+    assert tau[on_row] == pytest.approx(1.1)
+    assert tau[~on_row] == pytest.approx(math.exp(-0.5) + 0.1)
+    # A pocket open to the west in front of the goal: the greedy descent runs into it and
+    # stops there (no unvisited move: the diagonals out would cut blocked corners).
+    cup = GridEnv.from_rows(["......", "...#..", "....#.", "...#..", "......"])
+    lat = grid_lattice(cup, Motion(), (2, 0), (2, 5))
+    force = hybrid.potential_field(cup.blocked, (2, 5), k_a=1.0, k_r=0.0, D0=3.0)
+    moves = np.column_stack([lat.offsets[:, 1], -lat.offsets[:, 0]]).astype(float)
+    walk = hybrid.descend(lat.graph.neighbours, force[lat.cells[:, 0], lat.cells[:, 1]] @ moves.T,
+                          lat.graph.start, lat.graph.goal)  # fmt: skip
+    assert lat.cells[walk].tolist() == [[2, 0], [2, 1], [2, 2], [2, 3]]
+
+
 def test_field_cosines_are_normalised_projections() -> None:
     env = GridEnv.from_rows(["...", "..."])
     lat = grid_lattice(env, Motion(), (1, 0), (1, 2))
@@ -168,7 +198,7 @@ def test_raw_path_near_the_grid_optimum_and_smoothing_only_shortens(map_index: i
     assert float(np.median(refined)) <= 0.005
 
 
-@pytest.mark.parametrize("shape", ["seed", "corridor", "uniform"])
+@pytest.mark.parametrize("shape", hybrid.PHEROMONE_SHAPES)
 def test_every_initial_pheromone_option_plans(shape: str) -> None:
     problem, optimum = seed_map(MAPS[1])
     result = runner.run("aco_hybrid", problem, {"initial_pheromone": shape}, seed=0)
