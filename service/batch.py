@@ -66,9 +66,12 @@ class BatchTask:
     control: BatchControl
 
 
-async def batch_map(app_state: Any, batch: BatchRequestBase) -> RegisteredMap:
-    """The batch's map, by id or normalised once (CPU-bound: big maps in a thread)."""
-    registered = await resolve_map(app_state, batch.map)
+async def batch_map(
+    app_state: Any, batch: BatchRequestBase, owner: str | None = None
+) -> RegisteredMap:
+    """The batch's map, by id (``owner``'s) or normalised once (CPU-bound: big maps in a
+    thread)."""
+    registered = await resolve_map(app_state, batch.map, owner)
     if registered is not None:
         return registered
     settings: Settings = app_state.settings
@@ -96,14 +99,16 @@ async def run_batch(
     instance: str,
     on_progress: ProgressSink | None = None,
     control: BatchControl | None = None,
+    owner: str | None = None,
 ) -> BatchOutcome:
     """Plan every item; ``app_state`` needs ``settings``, ``backend``, ``maps`` and ``jobs``
-    (None: no pool slots per item, as inside a batch job that holds one already)."""
+    (None: no pool slots per item, as inside a batch job that holds one already); ``owner``:
+    the API key's name (a map ``{"id": ...}`` must be that key's)."""
     settings: Settings = app_state.settings
     control = control or BatchControl()
     started = time.monotonic()
     check_batch(batch, settings, time_cap_s=time_cap_s)
-    registered = await batch_map(app_state, batch)
+    registered = await batch_map(app_state, batch, owner)
     deadline = started + (batch.time_limit_s or time_cap_s)
     results: list[dict[str, Any] | None] = [None] * len(batch.items)
     workers = max(1, min(int(settings.workers), len(batch.items)))

@@ -86,8 +86,11 @@ class _HardCapExceeded(Exception):
 class Codec(Protocol):
     """Wire ↔ planner conversions the manager needs (``WireCodec`` below)."""
 
-    async def task(self, job_id: str, request: dict[str, Any], parsed: Any = None) -> Any:
-        """The backend task of a request; raises ``ProblemError``/``InvalidInput`` (422)."""
+    async def task(
+        self, job_id: str, request: dict[str, Any], parsed: Any = None, owner: str | None = None
+    ) -> Any:
+        """The backend task of a request (a map ``{"id": ...}`` must be ``owner``'s); raises
+        ``ProblemError``/``InvalidInput`` (422), 404 ``MAP_NOT_FOUND``."""
 
     def outcome(
         self, job_id: str, request: dict[str, Any], result: PlanResult | MapfResult | BatchOutcome
@@ -281,7 +284,8 @@ class JobManager:
             idempotency_key=idempotency_key,
             owner=owner,
         )
-        task = await self.codec.task(job_id, request, parsed)  # 422 if invalid or over a limit
+        # 422 if invalid or over a limit, 404 if its map id is not this key's
+        task = await self.codec.task(job_id, request, parsed, owner)
         self._admitting += 1  # holds its queue place while the store writes
         try:
             stored, created = await self.store.create(record)
@@ -374,7 +378,7 @@ class JobManager:
         started = time.monotonic()
         try:
             if live.task is None:
-                live.task = await self.codec.task(record.id, record.request)
+                live.task = await self.codec.task(record.id, record.request, owner=record.owner)
             record.state = JobState.RUNNING
             record.started_at = time.time()
             record.attempts += 1
@@ -733,14 +737,14 @@ class WireCodec:
         self.backend = backend
 
     async def task(
-        self, job_id: str, request: dict[str, Any], parsed: Any = None
+        self, job_id: str, request: dict[str, Any], parsed: Any = None, owner: str | None = None
     ) -> Task | MapfTask | BatchTask:
         if is_batch_request(request):
-            return self._batch_task(job_id, request, parsed)
+            return await self._batch_task(job_id, request, parsed, owner)
         if is_mapf_request(request):
             mapf = parsed if parsed is not None else parse_mapf(request)
             cap = self.settings.max_job_time_s
-            known = await resolve_map(self, mapf.map)  # a registered map: 404 if unknown
+            known = await resolve_map(self, mapf.map, owner)  # 404 if unknown or not owner's
             return to_mapf_task(
                 mapf, self.settings, time_cap_s=cap, task_id=job_id, registered=known
             )
@@ -749,7 +753,7 @@ class WireCodec:
                 parsed = parse_request(request)
             except ValidationError as exc:
                 raise from_validation_errors(exc.errors()) from None
-        registered = await resolve_map(self, parsed.map)  # a registered map: 404 if unknown
+        registered = await resolve_map(self, parsed.map, owner)  # 404: unknown, not owner's
         return to_task(
             parsed,
             self.settings,
@@ -758,7 +762,9 @@ class WireCodec:
             registered=registered,
         )
 
-    def _batch_task(self, job_id: str, request: dict[str, Any], parsed: Any) -> BatchTask:
+    async def _batch_task(
+        self, job_id: str, request: dict[str, Any], parsed: Any, owner: str | None
+    ) -> BatchTask:
         if parsed is None:
             try:
                 parsed = parse_batch(request)
@@ -766,6 +772,7 @@ class WireCodec:
                 raise from_validation_errors(exc.errors()) from None
         cap = self.settings.max_job_time_s
         check_batch(parsed, self.settings, time_cap_s=cap)  # 422 at submission
+        await resolve_map(self, parsed.map, owner)  # 404 at submission: unknown, not owner's
         # the job holds one pool slot; its items take none of their own (jobs=None)
         state = SimpleNamespace(
             settings=self.settings, backend=self.backend, maps=self.maps, jobs=None
@@ -783,6 +790,7 @@ class WireCodec:
                 instance=instance,
                 on_progress=on_progress,
                 control=control,
+                owner=owner,
             )
 
         return BatchTask(job_id, float(batch.time_limit_s or cap), run, control)

@@ -261,13 +261,16 @@ def mapf_failure(result: MapfResult, wire: dict[str, Any], request: dict[str, An
     return from_status(result.status, detail, extra=extra)
 
 
-async def mapf_now(app_state: Any, request: MapfRequestBase) -> dict[str, Any]:
-    """Solve ``request`` now (``POST /v1/mapf``); the wire result, else raise its problem."""
+async def mapf_now(
+    app_state: Any, request: MapfRequestBase, owner: str | None = None
+) -> dict[str, Any]:
+    """Solve ``request`` now (``POST /v1/mapf``); the wire result, else raise its problem.
+    ``owner``: the API key's name (a map ``{"id": ...}`` must be that key's)."""
     from service.planning import run_now  # the shared slot + hard-cap logic
 
     settings: Settings = app_state.settings
     cap = settings.sync_time_limit_s
-    registered = await resolve_map(app_state, request.map)  # {"id": ...}: 404 if unknown
+    registered = await resolve_map(app_state, request.map, owner)  # {"id": ...}: 404 if unknown
     build = functools.partial(to_mapf_task, request, settings, time_cap_s=cap,
                               registered=registered)  # fmt: skip
     if len(request.agents) > OFF_LOOP_AGENTS or registered is not None:

@@ -10,9 +10,15 @@ cells (``rows``, ``cells``, ``movingai``, ``occupancy_grid``, ``ros_map``) or th
 (any ring start, orientation or order) always get the same id, and the normalised map
 re-registers to itself.
 
+Ownership: a map belongs to the API key that registered it (``owner``, the key's name; None
+for the open service). Every registry call takes the request's owner, and another key's map
+is 404 ``MAP_NOT_FOUND`` exactly like an unknown one – for reading, listing, deleting and for
+``{"id": ...}`` in any request. Two keys registering the same content each get their own
+entry under the same id (the content digest: knowing it means knowing the map already).
+
 Resolving: ``MapRegistry.resolve`` answers a ``RegisteredMap`` (404 ``MAP_NOT_FOUND`` if
-unknown) from a small in-process cache in front of the store; its ``source`` is what a worker
-gets on a cache miss (``service.worker``).
+unknown) from a small in-process cache (by owner and id) in front of the store; its
+``source`` is what a worker gets on a cache miss (``service.worker``, by id: content-addressed).
 """
 
 from __future__ import annotations
@@ -102,7 +108,9 @@ def summary_of(doc: dict[str, Any]) -> dict[str, Any]:
     return {"bounds": doc["bounds"], "obstacles": len(doc["obstacles"])}
 
 
-def record_of(source: MapSource, settings: Settings) -> tuple[MapRecord, dict[str, Any]]:
+def record_of(
+    source: MapSource, settings: Settings, owner: str | None = None
+) -> tuple[MapRecord, dict[str, Any]]:
     """Validate, normalise and digest a map's content (CPU-bound: big maps go to a thread)."""
     check_map_limits(source, settings, where="")
     try:
@@ -116,6 +124,7 @@ def record_of(source: MapSource, settings: Settings) -> tuple[MapRecord, dict[st
         summary=summary_of(doc),
         text=text,
         bytes=len(text.encode()),
+        owner=owner,
     )
     return record, doc
 
@@ -135,6 +144,13 @@ def etag(map_id: str) -> str:
     return f'"{map_id}"'  # strong: a map id names one exact content, forever
 
 
+CacheKey = tuple[str, str]  # (owner or "", map id)
+
+
+def _cache_key(owner: str | None, map_id: str) -> CacheKey:
+    return ("" if owner is None else owner, map_id)
+
+
 class MapRegistry:
     """Registered maps: the store, with the most recently used ones parsed in memory."""
 
@@ -142,51 +158,58 @@ class MapRegistry:
         self.store = store
         self.settings = settings
         self.budget = settings.map_cache_bytes
-        self._cache: OrderedDict[str, RegisteredMap] = OrderedDict()
+        self._cache: OrderedDict[CacheKey, RegisteredMap] = OrderedDict()
         self._used = 0
 
     def _keep(self, registered: RegisteredMap) -> RegisteredMap:
-        known = self._cache.get(registered.id)
+        key = _cache_key(registered.record.owner, registered.id)
+        known = self._cache.get(key)
         if known is not None:
             return known
         if registered.record.bytes <= self.budget:
-            self._cache[registered.id] = registered
+            self._cache[key] = registered
             self._used += registered.record.bytes
             while self._used > self.budget:
                 _, old = self._cache.popitem(last=False)
                 self._used -= old.record.bytes
         return registered
 
-    def forget(self, map_id: str) -> None:
-        old = self._cache.pop(map_id, None)
+    def forget(self, map_id: str, owner: str | None = None) -> None:
+        old = self._cache.pop(_cache_key(owner, map_id), None)
         if old is not None:
             self._used -= old.record.bytes
 
-    async def register(self, source: MapSource, *, big: bool) -> tuple[RegisteredMap, bool]:
-        """(the map, created) for a map's content; 422 if invalid or over a limit."""
+    async def register(
+        self, source: MapSource, *, big: bool, owner: str | None = None
+    ) -> tuple[RegisteredMap, bool]:
+        """(the map, created) for a map's content under ``owner``; 422 if invalid or over a
+        limit."""
         if big:
-            record, doc = await asyncio.to_thread(record_of, source, self.settings)
+            record, doc = await asyncio.to_thread(record_of, source, self.settings, owner)
         else:
-            record, doc = record_of(source, self.settings)
+            record, doc = record_of(source, self.settings, owner)
         try:  # always the store: another replica may have deleted what this one remembers
             stored, created = await self.store.put_map(record, max_maps=self.settings.max_maps)
         except MapLimitReached:
+            whose = "This key holds" if owner is not None else "The registry holds"
             raise ProblemError(
                 422,
                 "LIMIT_EXCEEDED",
                 "Request exceeds a service limit",
-                f"The registry holds {self.settings.max_maps} maps, its limit "
+                f"{whose} {self.settings.max_maps} maps, its limit "
                 "(PLANNER_MAX_MAPS); delete some with DELETE /v1/maps/{id}.",
             ) from None
         return self._keep(RegisteredMap(stored.id, stored.kind, doc, stored)), created
 
-    async def resolve(self, map_id: str) -> RegisteredMap:
-        """The registered map ``map_id``; 404 ``MAP_NOT_FOUND`` if unknown."""
-        known = self._cache.get(map_id)
+    async def resolve(self, map_id: str, owner: str | None = None) -> RegisteredMap:
+        """``owner``'s registered map ``map_id``; 404 ``MAP_NOT_FOUND`` if unknown (or
+        another key's)."""
+        key = _cache_key(owner, map_id)
+        known = self._cache.get(key)
         if known is not None:
-            self._cache.move_to_end(map_id)
+            self._cache.move_to_end(key)
             return known
-        record = None if len(map_id) > 128 else await self.store.get_map(map_id)
+        record = None if len(map_id) > 128 else await self.store.get_map(map_id, owner)
         if record is None:
             raise not_found(map_id)
         if record.bytes > OFF_LOOP_BYTES:
@@ -195,16 +218,17 @@ class MapRegistry:
             doc = json.loads(record.text)
         return self._keep(RegisteredMap(record.id, record.kind, doc, record))
 
-    async def record(self, map_id: str) -> MapRecord:
+    async def record(self, map_id: str, owner: str | None = None) -> MapRecord:
         """The stored record (``GET /v1/maps/{id}`` asks the store, not the cache)."""
-        record = None if len(map_id) > 128 else await self.store.get_map(map_id)
+        record = None if len(map_id) > 128 else await self.store.get_map(map_id, owner)
         if record is None:
             raise not_found(map_id)
         return record
 
-    async def delete(self, map_id: str) -> None:
-        """Forget the map; 409 ``MAP_IN_USE`` while a queued or running job names it."""
-        outcome = "missing" if len(map_id) > 128 else await self.store.delete_map(map_id)
+    async def delete(self, map_id: str, owner: str | None = None) -> None:
+        """Forget ``owner``'s map; 409 ``MAP_IN_USE`` while a queued or running job of that
+        key names it."""
+        outcome = "missing" if len(map_id) > 128 else await self.store.delete_map(map_id, owner)
         if outcome == "in_use":
             raise ProblemError(
                 409,
@@ -212,14 +236,15 @@ class MapRegistry:
                 "Map in use",
                 f"Map {map_id!r} is used by a queued or running job; cancel or wait for it.",
             )
-        self.forget(map_id)
+        self.forget(map_id, owner)
         if outcome == "missing":
             raise not_found(map_id)
 
 
-async def resolve_map(app_state: Any, m: object) -> RegisteredMap | None:
-    """The registered map a request names by ``{"id": ...}``, else None (an inline map)."""
+async def resolve_map(app_state: Any, m: object, owner: str | None = None) -> RegisteredMap | None:
+    """The registered map a request names by ``{"id": ...}`` (``owner``'s: another key's is
+    404), else None (an inline map)."""
     if not isinstance(m, MapRef):
         return None
     registry: MapRegistry = app_state.maps
-    return await registry.resolve(m.id)
+    return await registry.resolve(m.id, owner)

@@ -84,12 +84,15 @@ def to_matrix_tasks(
     ]
 
 
-async def matrix_now(app_state: Any, request: MatrixRequest) -> dict[str, Any]:
-    """The matrix of ``request`` (``schemas.matrix.MatrixResult``), else raise its problem."""
+async def matrix_now(
+    app_state: Any, request: MatrixRequest, owner: str | None = None
+) -> dict[str, Any]:
+    """The matrix of ``request`` (``schemas.matrix.MatrixResult``), else raise its problem.
+    ``owner``: the API key's name (a map ``{"id": ...}`` must be that key's)."""
     from service.planning import run_now  # the shared slot + hard-cap logic
 
     settings: Settings = app_state.settings
-    registered = await resolve_map(app_state, request.map)  # {"id": ...}: 404 if unknown
+    registered = await resolve_map(app_state, request.map, owner)  # {"id": ...}: 404 if unknown
     tasks = await asyncio.to_thread(to_matrix_tasks, request, settings, registered)
     results = await asyncio.gather(*(run_now(app_state, task) for task in tasks))
     offset = 0

@@ -143,10 +143,13 @@ def _job_adapter(body: bytes) -> TypeAdapter[Any]:
     return plan_request_adapter
 
 
-async def plan_now(app_state: Any, request: RequestBase) -> dict[str, Any]:
-    """Plan ``request`` now; the wire result on success, else raise its ``ProblemError``."""
+async def plan_now(
+    app_state: Any, request: RequestBase, owner: str | None = None
+) -> dict[str, Any]:
+    """Plan ``request`` now; the wire result on success, else raise its ``ProblemError``.
+    ``owner``: the API key's name (a map ``{"id": ...}`` must be that key's)."""
     settings: Settings = app_state.settings
-    registered = await resolve_map(app_state, request.map)  # {"id": ...}: 404 if unknown
+    registered = await resolve_map(app_state, request.map, owner)  # {"id": ...}: 404 if unknown
     cap = settings.sync_time_limit_s
     if map_size(request) > OFF_LOOP_MAP_SIZE:  # parsing a big map must not stall the loop
         task = await asyncio.to_thread(to_task, request, settings, time_cap_s=cap)

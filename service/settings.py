@@ -145,7 +145,11 @@ class Settings(BaseSettings):
         ge=0,
         description="Bytes of prepared registered maps each worker (and the API) keeps.",
     )
-    max_maps: int = Field(default=1000, ge=1, description="Registered maps the store holds.")
+    max_maps: int = Field(
+        default=1000,
+        ge=1,
+        description="Registered maps the store holds per API key (in total without keys).",
+    )
     max_batch_items: int = Field(default=1000, ge=1, description="Items of one batch.")
 
     # -- security, limits per client, operations (issue 12) -------------------------------

@@ -11,6 +11,7 @@ from starlette.responses import Response
 from schemas.batch import BatchResult, batch_request_adapter
 from schemas.problems import ProblemDetails
 from service.batch import run_batch
+from service.edge import owner_of
 from service.errors import PROBLEM_JSON
 from service.planning import read_request
 
@@ -37,7 +38,11 @@ async def batch(request: Request) -> Response:
     body = await read_request(request, batch_request_adapter)
     state: Any = request.app.state
     outcome = await run_batch(
-        state, body, time_cap_s=state.settings.sync_time_limit_s, instance="/v1/batch"
+        state,
+        body,
+        time_cap_s=state.settings.sync_time_limit_s,
+        instance="/v1/batch",
+        owner=owner_of(request.scope),  # a map {"id": ...} must be this key's
     )
     text = json.dumps(outcome.wire, separators=(",", ":"), allow_nan=False)
     return Response(text, media_type="application/json")

@@ -10,6 +10,7 @@ from starlette.responses import Response
 
 from schemas.mapf import MapfResultModel, mapf_request_adapter
 from schemas.problems import ProblemDetails
+from service.edge import owner_of
 from service.mapf import mapf_now
 from service.planning import read_mapf_request, until_disconnect
 
@@ -46,7 +47,8 @@ MAPF_BODY = {
 async def mapf(request: Request) -> Response:
     """Conflict-free paths for every robot, re-checked before they are returned (hard cap)."""
     body = await read_mapf_request(request)
-    wire = await until_disconnect(mapf_now(request.app.state, body), request.receive)
+    owner = owner_of(request.scope)  # a map {"id": ...} must be this key's
+    wire = await until_disconnect(mapf_now(request.app.state, body, owner), request.receive)
     if wire is None:  # the client hung up: its solver is cancelled, nobody to answer
         return Response(status_code=499)
     return Response(to_json(wire, inf_nan_mode="null"), media_type="application/json")

@@ -12,6 +12,7 @@ from starlette.responses import Response
 
 from schemas.maps import MapInfo, MapList, MapSource
 from schemas.problems import ProblemDetails
+from service.edge import owner_of
 from service.errors import PROBLEM_JSON
 from service.maps import MapRegistry, etag, wire_summary
 from service.planning import read_request
@@ -63,7 +64,8 @@ async def register_map(request: Request) -> Response:
     """Store a map under its content digest: 201 when new, 200 when it was there already."""
     source = await read_request(request, map_source_adapter)
     big = int(request.headers.get("content-length") or 0) > BIG_BODY
-    registered, created = await _registry(request).register(source, big=big)
+    owner = owner_of(request.scope)  # the map is this key's (another key's ids are 404)
+    registered, created = await _registry(request).register(source, big=big, owner=owner)
     return _json(
         wire_summary(registered.record),
         201 if created else 200,
@@ -82,7 +84,8 @@ async def list_maps(
     ] = None,
 ) -> Response:
     """One page of map summaries; follow ``next_cursor`` for more."""
-    page = await _registry(request).store.map_page(limit=limit, cursor=cursor)
+    owner = owner_of(request.scope)  # this key's maps only
+    page = await _registry(request).store.map_page(limit=limit, cursor=cursor, owner=owner)
     body = {"items": [wire_summary(r) for r in page.items], "next_cursor": page.next_cursor}
     return _json(body)
 
@@ -102,9 +105,14 @@ async def get_map(
     if_none_match: Annotated[str | SkipJsonSchema[None], Header(max_length=8192)] = None,
 ) -> Response:
     """The normalised map, which re-registers to the same id; ``If-None-Match`` → 304."""
-    record = await _registry(request).record(map_id)
+    owner = owner_of(request.scope)  # another key's map is 404, like an unknown one
+    record = await _registry(request).record(map_id, owner)
     tag = etag(record.id)
-    headers = {"ETag": tag, "Cache-Control": "max-age=31536000, immutable"}
+    # a key's map is its own: no shared cache may answer another client with it
+    scope = (
+        "max-age=31536000, immutable" if owner is None else "private, max-age=31536000, immutable"
+    )
+    headers = {"ETag": tag, "Cache-Control": scope}
     if if_none_match is not None:
         candidates = {t.strip().removeprefix("W/") for t in if_none_match.split(",")}
         if tag in candidates or "*" in candidates:
@@ -120,5 +128,5 @@ async def get_map(
 )
 async def delete_map(request: Request, map_id: MapId) -> Response:
     """Forget the map (204); 409 ``MAP_IN_USE`` while a queued or running job uses it."""
-    await _registry(request).delete(map_id)
+    await _registry(request).delete(map_id, owner_of(request.scope))
     return Response(status_code=204)

@@ -10,6 +10,7 @@ from starlette.responses import Response
 
 from schemas.matrix import MatrixResult, matrix_request_adapter
 from schemas.problems import ProblemDetails
+from service.edge import owner_of
 from service.matrix import matrix_now
 from service.planning import read_request
 
@@ -51,5 +52,5 @@ MATRIX_BODY = {
 async def matrix(request: Request) -> Response:
     """Exact shortest path lengths from every source to every target (null: no path)."""
     body = await read_request(request, matrix_request_adapter)
-    wire = await matrix_now(request.app.state, body)
+    wire = await matrix_now(request.app.state, body, owner_of(request.scope))
     return Response(to_json(wire, inf_nan_mode="null"), media_type="application/json")

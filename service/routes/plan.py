@@ -12,6 +12,7 @@ from starlette.types import ASGIApp, Receive, Scope, Send
 from schemas.problems import ProblemDetails
 from schemas.requests import plan_request_adapter
 from schemas.results import PlanResultModel
+from service.edge import owner_of
 from service.planning import plan_now, read_plan_request, until_disconnect
 
 router = APIRouter(prefix="/v1", tags=["planning"])
@@ -54,7 +55,8 @@ REQUEST_BODY = {
 async def plan(request: Request) -> Response:
     """Plan a path in the worker pool and answer the result (hard time cap)."""
     body = await read_plan_request(request)
-    wire = await until_disconnect(plan_now(request.app.state, body), request.receive)
+    owner = owner_of(request.scope)
+    wire = await until_disconnect(plan_now(request.app.state, body, owner), request.receive)
     if wire is None:  # the client hung up; its plan is cancelled
         return Response(status_code=499)
     return _json_response(wire)
@@ -86,7 +88,8 @@ class PlanFastPath:
         request = Request(scope, receive)
         try:
             body = await read_plan_request(request)
-            wire = await until_disconnect(plan_now(request.app.state, body), receive)
+            owner = owner_of(scope)
+            wire = await until_disconnect(plan_now(request.app.state, body, owner), receive)
             if wire is None:  # the client hung up: its plan is cancelled, nobody to answer
                 return
             response = _json_response(wire)

@@ -76,6 +76,7 @@ class MapRecord:
     bytes: int  # its size in bytes (UTF-8)
     created_at: float = field(default_factory=time.time)
     seq: int = 0
+    owner: str | None = None  # name of the API key that registered it (None: open service)
 
 
 @dataclass(frozen=True)
@@ -85,26 +86,34 @@ class MapPage:
 
 
 class MapStore(ABC):
-    """The map registry's half of a store (maps survive restarts, as jobs do)."""
+    """The map registry's half of a store (maps survive restarts, as jobs do).
+
+    Maps belong to an owner (the API key that registered them; None is the open service's
+    namespace): every method sees only ``owner``'s maps. The same content registered by two
+    keys is two rows with one id (the content digest), each deleted on its own.
+    """
 
     @abstractmethod
     async def put_map(
         self, record: MapRecord, *, max_maps: int | None = None
     ) -> tuple[MapRecord, bool]:
-        """Insert ``record`` unless its id is stored: (the stored record, created). Raises
-        ``MapLimitReached`` when ``max_maps`` maps are stored already."""
+        """Insert ``record`` unless ``record.owner`` holds its id: (the stored record,
+        created). Raises ``MapLimitReached`` when that owner holds ``max_maps`` maps."""
 
     @abstractmethod
-    async def get_map(self, map_id: str) -> MapRecord | None: ...
+    async def get_map(self, map_id: str, owner: str | None = None) -> MapRecord | None: ...
 
     @abstractmethod
-    async def map_page(self, *, limit: int, cursor: str | None = None) -> MapPage:
-        """Maps newest first, without ``text``; ``cursor`` is the previous ``next_cursor``."""
+    async def map_page(
+        self, *, limit: int, cursor: str | None = None, owner: str | None = None
+    ) -> MapPage:
+        """``owner``'s maps newest first, without ``text``; ``cursor`` is the previous
+        ``next_cursor``."""
 
     @abstractmethod
-    async def delete_map(self, map_id: str) -> str:
-        """``"deleted"``, ``"missing"``, or ``"in_use"`` when a queued or running job names it
-        (checked and deleted in one transaction)."""
+    async def delete_map(self, map_id: str, owner: str | None = None) -> str:
+        """``"deleted"``, ``"missing"``, or ``"in_use"`` when a queued or running job of
+        ``owner`` names it (checked and deleted in one transaction)."""
 
 
 class MapLimitReached(Exception):

@@ -85,10 +85,17 @@ MIGRATIONS: Sequence[str] = (
     """,
     # issue 12: the API key that submitted a job (``owner`` above is the replica)
     "ALTER TABLE jobs ADD COLUMN api_key TEXT",
+    # issue 12: maps belong to the API key that registered them ('' is the open service's, so
+    # maps registered before are); one id (the content digest) per key
+    """
+    ALTER TABLE maps ADD COLUMN api_key TEXT NOT NULL DEFAULT '';
+    ALTER TABLE maps DROP CONSTRAINT maps_id_key;
+    ALTER TABLE maps ADD CONSTRAINT maps_api_key_id_key UNIQUE (api_key, id);
+    """,
 )
 CHANNEL = "planner_jobs"  # pg_notify channel: {"id", "kind": state|progress|cancel, ...}
 log = logging.getLogger("service.store.postgres")
-_MAP_COLUMNS = "seq, id, kind, summary, body, bytes, created_at"
+_MAP_COLUMNS = "seq, id, kind, summary, body, bytes, created_at, api_key"
 _MAP_LOCK = 0x6D617073  # advisory lock id ("maps"): registration count and delete checks
 _MIGRATION_LOCK = 0x706C616E  # advisory lock id ("plan")
 
@@ -113,7 +120,13 @@ def _map_record(row: TupleRow) -> MapRecord:
         text=row[4],
         bytes=int(row[5]),
         created_at=row[6],
+        owner=row[7] or None,
     )
+
+
+def _key(owner: str | None) -> str:
+    """The ``api_key`` column of an owner's maps ('' for the open service)."""
+    return "" if owner is None else owner
 
 
 class PostgresJobStore(JobStore, MapStore):
@@ -424,21 +437,26 @@ class PostgresJobStore(JobStore, MapStore):
     async def put_map(
         self, record: MapRecord, *, max_maps: int | None = None
     ) -> tuple[MapRecord, bool]:
+        key = _key(record.owner)
         async with self.pool.connection() as conn, conn.transaction():
             await conn.execute("SELECT pg_advisory_xact_lock(%s)", (_MAP_LOCK,))
-            cur = await conn.execute(f"SELECT {_MAP_COLUMNS} FROM maps WHERE id = %s", (record.id,))
+            cur = await conn.execute(
+                f"SELECT {_MAP_COLUMNS} FROM maps WHERE api_key = %s AND id = %s",
+                (key, record.id),
+            )
             row = await cur.fetchone()
             if row is not None:
                 return _map_record(row), False
             if max_maps is not None:
-                cur = await conn.execute("SELECT COUNT(*) FROM maps")
+                cur = await conn.execute("SELECT COUNT(*) FROM maps WHERE api_key = %s", (key,))
                 counted = await cur.fetchone()
                 if counted is not None and int(counted[0]) >= max_maps:
                     raise MapLimitReached(int(counted[0]))
             cur = await conn.execute(
-                "INSERT INTO maps (id, kind, summary, body, bytes, created_at) "
-                "VALUES (%s, %s, %s, %s, %s, %s) RETURNING seq",
+                "INSERT INTO maps (api_key, id, kind, summary, body, bytes, created_at) "
+                "VALUES (%s, %s, %s, %s, %s, %s, %s) RETURNING seq",
                 (
+                    key,
                     record.id,
                     record.kind,
                     Jsonb(record.summary),
@@ -451,17 +469,26 @@ class PostgresJobStore(JobStore, MapStore):
             record.seq = int(inserted[0]) if inserted else 0
             return record, True
 
-    async def get_map(self, map_id: str) -> MapRecord | None:
+    async def get_map(self, map_id: str, owner: str | None = None) -> MapRecord | None:
         async with self.pool.connection() as conn:
-            cur = await conn.execute(f"SELECT {_MAP_COLUMNS} FROM maps WHERE id = %s", (map_id,))
+            cur = await conn.execute(
+                f"SELECT {_MAP_COLUMNS} FROM maps WHERE api_key = %s AND id = %s",
+                (_key(owner), map_id),
+            )
             row = await cur.fetchone()
         return None if row is None else _map_record(row)
 
-    async def map_page(self, *, limit: int, cursor: str | None = None) -> MapPage:
-        where, args = ("WHERE seq < %s", [int(cursor)]) if cursor is not None else ("", [])
+    async def map_page(
+        self, *, limit: int, cursor: str | None = None, owner: str | None = None
+    ) -> MapPage:
+        where = "WHERE api_key = %s"
+        args: list[Any] = [_key(owner)]
+        if cursor is not None:
+            where += " AND seq < %s"
+            args.append(int(cursor))
         async with self.pool.connection() as conn:
             cur = await conn.execute(
-                f"SELECT seq, id, kind, summary, '', bytes, created_at FROM maps {where} "
+                f"SELECT seq, id, kind, summary, '', bytes, created_at, api_key FROM maps {where} "
                 "ORDER BY seq DESC LIMIT %s",
                 (*args, limit + 1),
             )
@@ -470,16 +497,21 @@ class PostgresJobStore(JobStore, MapStore):
         more = len(rows) > limit
         return MapPage(items, str(items[-1].seq) if more and items else None)
 
-    async def delete_map(self, map_id: str) -> str:
+    async def delete_map(self, map_id: str, owner: str | None = None) -> str:
+        key = _key(owner)
         async with self.pool.connection() as conn, conn.transaction():
             await conn.execute("SELECT pg_advisory_xact_lock(%s)", (_MAP_LOCK,))
             cur = await conn.execute(
                 "SELECT 1 FROM jobs WHERE state IN ('queued', 'running') "
-                "AND request -> 'map' ->> 'id' = %s LIMIT 1",
-                (map_id,),
+                "AND api_key IS NOT DISTINCT FROM %s AND request -> 'map' ->> 'id' = %s LIMIT 1",
+                (owner, map_id),
             )
             if await cur.fetchone() is not None:
-                cur = await conn.execute("SELECT 1 FROM maps WHERE id = %s", (map_id,))
+                cur = await conn.execute(
+                    "SELECT 1 FROM maps WHERE api_key = %s AND id = %s", (key, map_id)
+                )
                 return "in_use" if await cur.fetchone() is not None else "missing"
-            cur = await conn.execute("DELETE FROM maps WHERE id = %s", (map_id,))
+            cur = await conn.execute(
+                "DELETE FROM maps WHERE api_key = %s AND id = %s", (key, map_id)
+            )
             return "deleted" if cur.rowcount == 1 else "missing"

@@ -83,22 +83,54 @@ CREATE TABLE IF NOT EXISTS jobs (
 );
 CREATE INDEX IF NOT EXISTS jobs_unfinished ON jobs (state) WHERE state IN ('queued', 'running');
 CREATE INDEX IF NOT EXISTS jobs_expiry ON jobs (expires_at) WHERE expires_at IS NOT NULL;
-CREATE TABLE IF NOT EXISTS maps (
+"""
+# Maps belong to the API key that registered them ('' is the open service's namespace): one
+# id (the content digest) per key. Created here or by ``_own_maps`` from an older file.
+_MAPS_TABLE = """
+CREATE TABLE {name} (
     seq INTEGER PRIMARY KEY AUTOINCREMENT,
-    id TEXT NOT NULL UNIQUE,
+    api_key TEXT NOT NULL DEFAULT '',
+    id TEXT NOT NULL,
     kind TEXT NOT NULL,
     summary TEXT NOT NULL,
     body TEXT NOT NULL,
     bytes INTEGER NOT NULL,
-    created_at REAL NOT NULL
-);
+    created_at REAL NOT NULL,
+    UNIQUE (api_key, id)
+)
 """
-_MAP_COLUMNS = "seq, id, kind, summary, body, bytes, created_at"
-# a queued or running job whose request names the map (jobs store the map as {"id": ...})
+_MAP_COLUMNS = "seq, id, kind, summary, body, bytes, created_at, api_key"
+# a queued or running job of the map's key whose request names it (jobs store {"id": ...})
 _MAP_IN_USE = (
-    "SELECT 1 FROM jobs WHERE state IN ('queued', 'running') "
+    "SELECT 1 FROM jobs WHERE state IN ('queued', 'running') AND api_key IS ? "
     "AND json_extract(request, '$.map.id') = ? LIMIT 1"
 )
+
+
+def _key(owner: str | None) -> str:
+    """The ``api_key`` column of an owner's maps ('' for the open service)."""
+    return "" if owner is None else owner
+
+
+def _own_maps(db: sqlite3.Connection) -> None:
+    """Create the maps table, or move a store's maps written before maps belonged to API keys
+    (``id`` unique on its own) into the keyed table: they become the open service's."""
+    tables = {row[0] for row in db.execute("SELECT name FROM sqlite_master WHERE type='table'")}
+    if "maps" not in tables:
+        db.execute(_MAPS_TABLE.format(name="maps"))
+        return
+    if "api_key" in {row[1] for row in db.execute("PRAGMA table_info(maps)")}:
+        return
+    with db:  # one transaction: the old table is gone only once its rows are copied
+        db.execute("BEGIN IMMEDIATE")
+        db.execute(_MAPS_TABLE.format(name="maps_keyed"))
+        db.execute(
+            "INSERT INTO maps_keyed (seq, api_key, id, kind, summary, body, bytes, created_at) "
+            "SELECT seq, '', id, kind, summary, body, bytes, created_at FROM maps"
+        )
+        db.execute("DROP TABLE maps")
+        db.execute("ALTER TABLE maps_keyed RENAME TO maps")
+
 
 _COLUMNS = JOB_COLUMNS
 _LIVE = "(expires_at IS NULL OR expires_at > ?)"
@@ -140,6 +172,7 @@ def _map_record(row: tuple[Any, ...]) -> MapRecord:
         text=row[4],
         bytes=row[5],
         created_at=row[6],
+        owner=row[7] or None,
     )
 
 
@@ -238,6 +271,7 @@ class SqliteJobStore(JobStore, MapStore):
             db.execute("ALTER TABLE jobs ADD COLUMN restarts INTEGER NOT NULL DEFAULT 0")
         if "api_key" not in columns:  # a store written before jobs belonged to API keys
             db.execute("ALTER TABLE jobs ADD COLUMN api_key TEXT")
+        _own_maps(db)
         return db
 
     async def open(self) -> None:
@@ -421,22 +455,28 @@ class SqliteJobStore(JobStore, MapStore):
     async def put_map(
         self, record: MapRecord, *, max_maps: int | None = None
     ) -> tuple[MapRecord, bool]:
+        key = _key(record.owner)
+
         def insert(db: sqlite3.Connection) -> tuple[MapRecord, bool]:
             with db:
                 db.execute("BEGIN IMMEDIATE")
                 row = db.execute(
-                    f"SELECT {_MAP_COLUMNS} FROM maps WHERE id = ?", (record.id,)
+                    f"SELECT {_MAP_COLUMNS} FROM maps WHERE api_key = ? AND id = ?",
+                    (key, record.id),
                 ).fetchone()
                 if row is not None:
                     return _map_record(row), False
                 if max_maps is not None:
-                    (count,) = db.execute("SELECT COUNT(*) FROM maps").fetchone()
+                    (count,) = db.execute(
+                        "SELECT COUNT(*) FROM maps WHERE api_key = ?", (key,)
+                    ).fetchone()
                     if count >= max_maps:
                         raise MapLimitReached(count)
                 cur = db.execute(
-                    "INSERT INTO maps (id, kind, summary, body, bytes, created_at) "
-                    "VALUES (?, ?, ?, ?, ?, ?)",
+                    "INSERT INTO maps (api_key, id, kind, summary, body, bytes, created_at) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?)",
                     (
+                        key,
                         record.id,
                         record.kind,
                         json.dumps(record.summary, separators=(",", ":")),
@@ -450,19 +490,28 @@ class SqliteJobStore(JobStore, MapStore):
 
         return await self._call(insert, alone=True)  # its own transaction
 
-    async def get_map(self, map_id: str) -> MapRecord | None:
+    async def get_map(self, map_id: str, owner: str | None = None) -> MapRecord | None:
         def select(db: sqlite3.Connection) -> MapRecord | None:
-            row = db.execute(f"SELECT {_MAP_COLUMNS} FROM maps WHERE id = ?", (map_id,)).fetchone()
+            row = db.execute(
+                f"SELECT {_MAP_COLUMNS} FROM maps WHERE api_key = ? AND id = ?",
+                (_key(owner), map_id),
+            ).fetchone()
             return None if row is None else _map_record(row)
 
         return await self._call(select)
 
-    async def map_page(self, *, limit: int, cursor: str | None = None) -> MapPage:
-        where, args = ("WHERE seq < ?", [int(cursor)]) if cursor is not None else ("", [])
+    async def map_page(
+        self, *, limit: int, cursor: str | None = None, owner: str | None = None
+    ) -> MapPage:
+        where = "WHERE api_key = ?"
+        args: list[Any] = [_key(owner)]
+        if cursor is not None:
+            where += " AND seq < ?"
+            args.append(int(cursor))
 
         def select(db: sqlite3.Connection) -> MapPage:
             rows = db.execute(
-                f"SELECT seq, id, kind, summary, '', bytes, created_at FROM maps {where} "
+                f"SELECT seq, id, kind, summary, '', bytes, created_at, api_key FROM maps {where} "
                 "ORDER BY seq DESC LIMIT ?",
                 (*args, limit + 1),
             ).fetchall()
@@ -472,14 +521,18 @@ class SqliteJobStore(JobStore, MapStore):
 
         return await self._call(select)
 
-    async def delete_map(self, map_id: str) -> str:
+    async def delete_map(self, map_id: str, owner: str | None = None) -> str:
+        key = _key(owner)
+
         def delete(db: sqlite3.Connection) -> str:
             with db:
                 db.execute("BEGIN IMMEDIATE")
-                if db.execute(_MAP_IN_USE, (map_id,)).fetchone() is not None:
-                    exists = db.execute("SELECT 1 FROM maps WHERE id = ?", (map_id,)).fetchone()
+                if db.execute(_MAP_IN_USE, (owner, map_id)).fetchone() is not None:
+                    exists = db.execute(
+                        "SELECT 1 FROM maps WHERE api_key = ? AND id = ?", (key, map_id)
+                    ).fetchone()
                     return "in_use" if exists else "missing"
-                cur = db.execute("DELETE FROM maps WHERE id = ?", (map_id,))
+                cur = db.execute("DELETE FROM maps WHERE api_key = ? AND id = ?", (key, map_id))
                 return "deleted" if cur.rowcount == 1 else "missing"
 
         return await self._call(delete, alone=True)  # its own transaction

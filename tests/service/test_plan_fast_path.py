@@ -51,7 +51,7 @@ def _call(app: FastAPI, method: str, path: str, content: bytes = b"") -> httpx.R
 def _stub(monkeypatch: pytest.MonkeyPatch, outcome: Any) -> list[str]:
     calls: list[str] = []
 
-    async def plan_now(app_state: Any, request: Any) -> dict[str, Any]:
+    async def plan_now(app_state: Any, request: Any, owner: str | None = None) -> dict[str, Any]:
         calls.append(request.algorithm)
         if isinstance(outcome, BaseException):
             raise outcome

@@ -15,11 +15,12 @@ from prometheus_client.parser import text_string_to_metric_families
 
 from service.edge import digest
 from tests.service.conftest import LiveServer, make_settings
-from tests.service.maps import grid_request
+from tests.service.maps import GRID_GOAL, GRID_ROWS, GRID_START, grid_request
 from tests.service.test_jobs import long_request
 
 PROBLEM = "application/problem+json"
 ALPHA, BETA, GAMMA, DELTA = "alpha-secret-1", "beta-secret-2", "gamma-secret-3", "delta-secret-4"
+EPSILON, ZETA = "epsilon-secret-5", "zeta-secret-6"  # the map isolation matrix's own keys
 
 
 @pytest.fixture(scope="module")
@@ -30,7 +31,7 @@ def live(tmp_path_factory: pytest.TempPathFactory) -> Iterator[LiveServer]:
     keys_file.write_text(f"# test keys\ngamma:sha256:{digest(GAMMA)}\n{DELTA}\n")
     settings = make_settings(
         db=str(folder / "jobs.sqlite3"),
-        api_keys=f"{ALPHA},{BETA}",
+        api_keys=f"{ALPHA},{BETA},{EPSILON},{ZETA}",
         api_keys_file=str(keys_file),
         rate_limit_per_s=2.0,
         rate_limit_burst=40,
@@ -69,6 +70,12 @@ def assert_problem(r: httpx.Response, status: int, code: str) -> dict[str, Any]:
         ("GET", "/v1/jobs/some-id/events"),
         ("GET", "/v1/algorithms"),
         ("GET", "/v1/maps"),
+        ("POST", "/v1/maps"),
+        ("GET", "/v1/maps/some-id"),
+        ("DELETE", "/v1/maps/some-id"),
+        ("POST", "/v1/batch"),
+        ("POST", "/v1/matrix"),
+        ("POST", "/v1/mapf"),
     ],
 )
 @pytest.mark.parametrize("credentials", [None, "Bearer wrong", "Basic YWxhZGRpbjpvcGVu"])
@@ -123,6 +130,59 @@ def test_jobs_belong_to_their_key(live: LiveServer) -> None:
     assert "idempotent-replayed" not in r.headers
     # and the owner can still delete its own
     assert api.delete(f"/v1/jobs/{job}", headers=bearer(ALPHA)).status_code == 204
+
+
+def map_uses(ref: dict[str, str]) -> list[tuple[str, dict[str, Any], int]]:
+    """(path, body naming the map ``ref``, the owner's status) for every request taking a map."""
+    items = [{"id": "a", "start": GRID_START, "goal": GRID_GOAL}]
+    agents = [{"id": "r0", "start": GRID_START, "goal": [2.5, 0.5]}]
+    plan = {**grid_request("astar"), "map": ref}
+    batch = {"map": ref, "items": items, "algorithm": "astar"}
+    mapf = {"map": ref, "agents": agents, "seed": 1}
+    return [
+        ("/v1/plan", plan, 200),
+        ("/v1/batch", batch, 200),
+        ("/v1/matrix", {"map": ref, "sources": [GRID_START], "targets": [GRID_GOAL]}, 200),
+        ("/v1/mapf", mapf, 200),
+        ("/v1/jobs", plan, 202),
+        ("/v1/jobs", batch, 202),
+        ("/v1/jobs", mapf, 202),
+    ]
+
+
+def test_maps_belong_to_their_key(live: LiveServer) -> None:
+    api = live.client
+    owner, other = bearer(EPSILON), bearer(ZETA)
+    grid = {"kind": "grid", "rows": GRID_ROWS}
+    r = api.post("/v1/maps", json=grid, headers=owner)
+    assert r.status_code == 201, r.text
+    map_id = r.json()["id"]
+    # the owner reads, lists and uses it everywhere a map goes
+    r = api.get(f"/v1/maps/{map_id}", headers=owner)
+    assert r.status_code == 200 and r.headers["cache-control"].startswith("private")
+    assert [m["id"] for m in api.get("/v1/maps", headers=owner).json()["items"]] == [map_id]
+    uses = map_uses({"id": map_id})
+    for path, body, status in uses:
+        r = api.post(path, json=body, headers=owner)
+        assert r.status_code == status, (path, r.text)
+    # another key: as if it did not exist, for every operation and every request naming it
+    assert api.get("/v1/maps", headers=other).json()["items"] == []
+    for method, path in [("GET", f"/v1/maps/{map_id}"), ("DELETE", f"/v1/maps/{map_id}")]:
+        assert_problem(api.request(method, path, headers=other), 404, "MAP_NOT_FOUND")
+    for path, body, _ in uses:
+        assert_problem(api.post(path, json=body, headers=other), 404, "MAP_NOT_FOUND")
+    # registering the same content makes it the other key's too (same id, its own entry) ...
+    r = api.post("/v1/maps", json=grid, headers=other)
+    assert r.status_code == 201 and r.json()["id"] == map_id, r.text
+    assert api.post("/v1/plan", json=uses[0][1], headers=other).status_code == 200
+    # ... which the owner's delete leaves alone
+    deadline = time.monotonic() + 30  # the owner's jobs on it must end before it may go
+    while (r := api.delete(f"/v1/maps/{map_id}", headers=owner)).status_code == 409:
+        assert time.monotonic() < deadline, r.text
+        time.sleep(0.2)
+    assert r.status_code == 204, r.text
+    assert_problem(api.get(f"/v1/maps/{map_id}", headers=owner), 404, "MAP_NOT_FOUND")
+    assert api.get(f"/v1/maps/{map_id}", headers=other).status_code == 200
 
 
 def test_rate_limit_per_key_with_retry_after(live: LiveServer) -> None:
