@@ -36,6 +36,9 @@ class PlannerSpec:
     complete: bool = False
     join_style: str = "round"  # robot-radius inflation of polygon maps
     warm_params: dict[str, Any] = field(default_factory=dict)  # small run for the pool's warm-up
+    # A polygon planner that also plans grid maps as they are, with the same semantics as on
+    # their polygons (the runner then does not convert them).
+    plans_grids: bool = False
 
 
 # One line per planner, in the order /v1/algorithms lists them.
@@ -76,10 +79,11 @@ REGISTRY: dict[str, PlannerSpec] = {
         NoParams,
         "polygons",
         "Exact Euclidean shortest path among polygons: visibility graph of the free region's "
-        "reflex corners, then A*.",
+        "reflex corners, then A* (grid maps: the cells' corners, edges found lazily).",
         "Lozano-Pérez, T. and Wesley, M. A. (1979). An algorithm for planning collision-free "
         "paths among polyhedral obstacles. Communications of the ACM 22(10), 560-570.",
         any_angle=True,
+        plans_grids=True,
     ),
     "aco_maklink_classic": PlannerSpec(
         maklink_classic.plan,

@@ -216,13 +216,14 @@ def _run_local(
     )
     env_key: tuple[Any, ...] = given_key
     status = endpoint_status(given, problem)
+    kind = given_kind if spec.plans_grids and given_kind == "grid" else spec.kind
     if status is None:
-        if spec.kind != given_kind:
+        if kind != given_kind:
             res = problem.raster_resolution
             env_key = ("native", spec.kind, problem.robot_radius, spec.join_style, res, max_cells)
         env = (
             given
-            if spec.kind == given_kind
+            if kind == given_kind
             else prepared(
                 problem,
                 env_key,

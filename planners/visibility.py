@@ -20,8 +20,10 @@ is measured against. Choices the paper leaves open:
 
 The work is split into ``build`` (corners and their visibility, reusable for every query on the
 same map) and ``VisibilityGraph.shortest_path`` (connect start and goal, search). The build
-tests O(n²) corner pairs: fine for hundreds to a few thousand corners (a 100×100 random grid:
-about 2 s), too slow for 512×512 mazes, where the budget stops it with TIMEOUT.
+tests O(n²) corner pairs: fine for hundreds to a few thousand corners. Grid maps are not
+converted to polygons for it: ``plan`` hands them to ``planners.visibility_grid``, which finds
+the same optimum on the grid's cell corners with a lazy search (a 512×512 Moving AI map has
+~80 000 corners, far beyond an O(n²) build).
 """
 
 from __future__ import annotations
@@ -33,6 +35,8 @@ import numpy as np
 import shapely
 from numba import njit
 
+from planners import visibility_grid
+from planners.grid import GridEnv
 from planners.params import NoParams
 from planners.polygons import TOLERANCE, PolygonEnv
 from planners.problem import Budget, PlanResult, Problem, Status, prepared
@@ -138,8 +142,10 @@ def plan(
     problem: Problem, params: NoParams, *, rng: np.random.Generator, budget: Budget
 ) -> PlanResult:
     env = problem.env
+    if isinstance(env, GridEnv):
+        return visibility_grid.plan(problem, budget)  # the same optimum, on the grid itself
     if not isinstance(env, PolygonEnv):
-        raise TypeError("visibility_graph plans on polygon maps (the runner converts grids)")
+        raise TypeError("visibility_graph plans on polygon and grid maps")
     graph = prepared(problem, ("visibility_graph",), lambda: build(env, budget=budget))
     if isinstance(graph, Status):
         return PlanResult(graph, message="budget ran out while building the visibility graph")

@@ -249,7 +249,7 @@ def test_wall_across_the_map_is_no_valid_path() -> None:
     assert plan_on(env, (1, 1), (9, 1)).status is Status.NO_VALID_PATH
 
 
-def test_grid_map_is_planned_through_its_polygons() -> None:
+def test_grid_map_is_planned_on_its_corners() -> None:
     grid = GridEnv.from_rows(["....", ".##.", "....", "...."])  # blocked: [1,3] x [2,3]
     result = plan_on(grid, (0.5, 0.5), (3.5, 3.5))
     assert result.status is Status.SOLVED

@@ -47,7 +47,7 @@ def test_a_worker_without_the_map_says_so() -> None:
     ("algorithm", "source", "derived"),
     [
         ("astar", SOURCE, {"native"}),  # the inflated grid
-        ("visibility_graph", SOURCE, {"polygons", "visibility_graph"}),  # grid -> polygons
+        ("visibility_graph", SOURCE, {"visibility_grid"}),  # the grid's corners, no polygons
         ("astar", POLYGONS, {"grid"}),  # polygons -> raster
         ("aco_maklink", POLYGONS, {"maklink"}),
     ],
