@@ -13,7 +13,15 @@ configuration) into its own venv ``.bench/visibility-venv`` and run in a subproc
 the same maps and queries as JSON and prints its lengths and timings. It needs about a minute
 per run on "stars", so it runs ``--anchor-repeats`` times there (default 1).
 
-Run: ``.venv/bin/python benchmarks/visibility.py``
+Part "movingai" (``--part movingai``): visibility_graph on the two 512×512 Moving AI maps in
+``tests/data/movingai`` (random512-10-0: 10 % random obstacles, ~76 000 corners; maze512-1-0:
+corridors of width 1), the last ``--queries`` scenario lines of each (the longest bucket),
+planned through ``planners.runner.run`` exactly as a ``POST /v1/plan`` grid request is (no
+registered map: every query prepares the grid's corners again) under a budget of the service's
+default time limit (``sync_time_limit_s``); reported per query against that limit, with the
+published octile optimum beside the any-angle length.
+
+Run: ``.venv/bin/python benchmarks/visibility.py`` (both parts; ``--part polygons|movingai``)
 """
 
 from __future__ import annotations
@@ -26,6 +34,7 @@ import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import shapely
@@ -34,10 +43,15 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from planners import metrics  # noqa: E402
+from planners.grid import GridEnv  # noqa: E402
 from planners.polygons import PolygonEnv  # noqa: E402
-from planners.problem import Problem, Status  # noqa: E402
+from planners.problem import Budget, Problem, Status  # noqa: E402
 from planners.runner import run  # noqa: E402
 from planners.visibility import VisibilityGraph, build  # noqa: E402
+from service.settings import Settings  # noqa: E402
+
+MOVINGAI = ROOT / "tests" / "data" / "movingai"
+MOVINGAI_MAPS = ("random512-10-0", "maze512-1-0")
 
 ANCHOR = "extremitypathfinder[numba]==2.7.2"
 VENV = ROOT / ".bench" / "visibility-venv"
@@ -159,13 +173,69 @@ def run_ours(
     return [r[0] for r in runs], [r[1] for r in runs], runs[-1][2]
 
 
+def movingai_queries(name: str, count: int) -> tuple[GridEnv, list[tuple[Any, Any, float]]]:
+    """The map and its last ``count`` scenario lines as world (start, goal, published optimum)."""
+    rows = (MOVINGAI / f"{name}.map").read_text().splitlines()
+    height = int(rows[1].split()[1])
+    env = GridEnv.from_rows(rows[4 : 4 + height])
+    lines = [t for t in (MOVINGAI / f"{name}.map.scen").read_text().splitlines()[1:] if t]
+    out = []
+    for line in lines[-count:]:
+        fields = line.split("\t")
+        sx, sy, gx, gy = (int(v) for v in fields[4:8])
+        out.append(((sx + 0.5, height - sy - 0.5), (gx + 0.5, height - gy - 0.5), float(fields[8])))
+    return env, out
+
+
+def movingai_part(count: int) -> None:
+    limit = Settings().sync_time_limit_s
+    warm = GridEnv.from_rows(["....", ".##.", "...."])
+    run("visibility_graph", Problem(warm, (0.5, 0.5), (3.5, 2.5)), seed=0)  # load numba's code
+    print(
+        f"\nvisibility_graph on 512x512 Moving AI maps through planners.runner.run: the last "
+        f"{count} scenario lines of each, budget = the default time limit ({limit:g} s), "
+        "wall time per query (CPU time of the thread in brackets)"
+    )
+    for name in MOVINGAI_MAPS:
+        env, queries = movingai_queries(name, count)
+        walls, cpus, statuses, ratios = [], [], [], []
+        for start, goal, published in queries:
+            t0, c0 = time.perf_counter(), time.thread_time()
+            result = run(
+                "visibility_graph", Problem(env, start, goal), seed=0, budget=Budget(limit)
+            )
+            walls.append(time.perf_counter() - t0)
+            cpus.append(time.thread_time() - c0)
+            statuses.append(result.status.value)
+            if result.length is not None:
+                ratios.append(result.length / published)
+        solved = statuses.count("SOLVED")
+        print(
+            f"  {name:<16} {solved}/{len(queries)} SOLVED; per query median "
+            f"{np.median(walls):.3f} s ({np.median(cpus):.3f}), max {max(walls):.3f} s "
+            f"({max(cpus):.3f}); max / limit {max(walls) / limit:.3f}; any-angle / octile "
+            f"optimum {min(ratios, default=math.nan):.4f}-{max(ratios, default=math.nan):.4f}"
+        )
+        others = sorted(set(statuses) - {"SOLVED"})
+        if others:
+            print(f"    other statuses: {others}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=15, help="our runs per map")
     parser.add_argument("--anchor-repeats", type=int, default=1, help="anchor runs on 'stars'")
     parser.add_argument("--queries", type=int, default=20)
     parser.add_argument("--clock", choices=sorted(CLOCKS), default="cpu")
+    parser.add_argument("--part", choices=["all", "polygons", "movingai"], default="all")
     args = parser.parse_args()
+    if args.part in ("all", "polygons"):
+        polygon_part(args)
+    if args.part in ("all", "movingai"):
+        movingai_part(args.queries)
+
+
+def polygon_part(args: argparse.Namespace) -> None:
     clock_name = CLOCKS[args.clock]
     clock = getattr(time, clock_name)
 

@@ -35,7 +35,7 @@ from planners.grid import GridEnv, _is_blocked, _near_int, segment_free_uv
 from planners.problem import Budget, PlanResult, Problem, Status, prepared
 
 _EPS = 1e-7  # widening of the scan's intervals (grid units): a superset, confirmed exactly
-_EXPANSIONS_PER_CHUNK = 2_000  # A* expansions per compiled call between two budget checks
+_EXPANSIONS_PER_CHUNK = 1_000  # A* expansions per compiled call between two budget checks
 
 # Node kinds of a lattice point: 0 none; 1-4 a corner with the blocked cell NW, NE, SW, SE
 # (north = smaller row), whose direction (du, dv) from the point is (-1, -1), (1, -1), (-1, 1),
