@@ -10,18 +10,24 @@ satisfies it. Because the constraint tree eventually enumerates every successor,
 complete: when its open stack runs dry without reaching the goal configuration, the instance
 has no solution (``NO_VALID_PATH``, proved).
 
-LaCAM* keeps searching after the first solution (for ``refine_s`` seconds, within the time
-limit): nodes whose f = g + h cannot beat the best goal are pruned, a successor that is already
-known is connected to its predecessor and the cheaper g values are propagated through the
-known graph (Dijkstra on the explored configurations), and with a small probability the search
-restarts from the initial configuration. Edge costs: ``sum_of_costs`` counts the agents not
-resting at their goal across the step, ``makespan`` counts 1 per step; h is the sum (or max) of
-the agents' distances. The returned costs are always recomputed from the paths.
+LaCAM* keeps searching after the first solution (within the time limit): nodes whose
+f = g + h cannot beat the best goal are pruned, a successor that is already known is connected
+to its predecessor and the cheaper g values are propagated through the known graph (Dijkstra on
+the explored configurations), and with a small probability the search restarts from the initial
+configuration. Edge costs: ``sum_of_costs`` counts the agents not resting at their goal across
+the step, ``makespan`` counts 1 per step; h is the sum (or max) of the agents' distances. That
+cost model is not the true cost (a robot that leaves its goal and comes back), so each cheaper
+goal is re-costed from its paths and kept only when truly cheaper; that true cost is what the
+progress reports.
 
-With ``lns`` (default) the second half of ``refine_s`` goes to MAPF-LNS
-(``planners.mapf.lns``, Li et al. 2021) on the best LaCAM* solution: in Python our LaCAM* runs
-thousands of iterations a second, not the paper's millions, and replanning small groups of
-agents improves the sum of costs far more in that time.
+The refinement runs while time remains: it ends at the time limit, after ``refine_s``, when the
+plan's cost equals the lower bound (optimal), or after ``patience_s`` without a cheaper plan –
+so a call whose plan has converged returns early instead of always taking its whole limit (the
+sync endpoint's default limit is 30 s, a job's up to 600 s). With ``lns`` (default) LaCAM* gets
+at most half of that time and stops after half of ``patience_s`` without a cheaper plan, and
+MAPF-LNS (``planners.mapf.lns``, Li et al. 2021) refines the best plan for the rest: in Python
+our LaCAM* runs thousands of iterations a second, not the paper's millions, and replanning
+small groups of agents improves the sum of costs far more in that time on open maps.
 
 Repairs: none of the papers' rules are changed; "disappear" agents are forced out of the map on
 arrival (one low-level choice, -1), which the papers do not cover.
@@ -47,6 +53,9 @@ from planners.mapf.pibt import Workspace, configure, initial_priority, update_pr
 from planners.params import param
 from planners.problem import Budget, Status
 
+# With MAPF-LNS after it, LaCAM* gets at most this share of the refinement time and of
+# patience_s (it stalls early on open maps, LNS does not; on crowded maps it is the better one)
+STAR_SHARE = 0.5
 RESTART_RATE = 0.001  # LaCAM*: chance of re-inserting the initial node instead of a known one
 CHECK_EVERY = 16  # high-level iterations between budget checks
 # Explored configurations x agents kept at most (each entry ~16 bytes: vertex, priority, order):
@@ -57,16 +66,27 @@ MEMORY_ENTRIES = 12_000_000
 @dataclass(frozen=True)
 class LacamParams:
     refine_s: float = param(
-        1.0,
-        doc="Seconds of LaCAM*'s anytime refinement after the first solution (within "
-        "time_limit_s); 0 returns the first solution.",
+        86_400.0,
+        doc="Longest anytime refinement after the first solution (s); it also ends at "
+        "time_limit_s, when the plan's cost equals the lower bound (proved optimal) or after "
+        "patience_s without a cheaper plan. Default: while time remains. 0 returns the first "
+        "solution.",
         ge=0.0,
+        le=86_400.0,
+    )
+    patience_s: float = param(
+        2.0,
+        doc="The refinement stops after this many seconds without a cheaper plan (so a call "
+        "whose plan has converged returns before its time limit); 86400 refines until the "
+        "time limit.",
+        gt=0.0,
         le=86_400.0,
     )
     swap: bool = param(True, doc="LaCAM2's swap operation in the PIBT configuration generator.")
     lns: bool = param(
         True,
-        doc="Spend the second half of refine_s on MAPF-LNS (replanning groups of 8 agents by "
+        doc="After LaCAM*'s refinement (at most a quarter of the refinement time, or until it "
+        "stalls for patience_s), spend the rest on MAPF-LNS (replanning groups of 8 agents by "
         "space-time A*) instead of LaCAM* alone.",
     )
 
@@ -156,7 +176,12 @@ def plan(
     nxt = np.empty(n, dtype=np.int32)
     iterations = 0
     stop: Status | None = None
-    refine_deadline = float("inf")
+    star_deadline = float("inf")
+    improved_at = 0.0
+    best_g = 0
+    star_bound = costs.h(root.config)
+    best: tuple[tuple[int, int], list[np.ndarray]] | None = None  # true cost, paths
+    star_patience = params.patience_s * (STAR_SHARE if params.lns else 1.0)
     out_of_memory = False
     while open_:
         iterations += 1
@@ -164,13 +189,17 @@ def plan(
             stop = budget.exhausted()
             if stop is not None:
                 break
-            if goal is not None and budget.elapsed_ms() / 1000.0 >= refine_deadline:
-                break
+            if goal is not None:
+                now_s = budget.elapsed_ms() / 1000.0
+                if now_s >= star_deadline or now_s - improved_at >= star_patience:
+                    break
+                if goal.g <= star_bound:
+                    break  # LaCAM*'s cost model cannot go lower
             if len(explored) * max(n, 1) > MEMORY_ENTRIES:
                 out_of_memory = True
                 break
             if iterations % (CHECK_EVERY * 8) == 0:
-                budget.report(iterations, None if goal is None else float(goal.g))
+                budget.report(iterations, None if best is None else float(best[0][0]))
         node = open_[0]
         if not node.tree:
             open_.popleft()
@@ -181,10 +210,24 @@ def plan(
         if goal is None and costs.is_goal(node.config):
             goal = node
             found_at = budget.elapsed_ms()
-            refine_deadline = found_at / 1000.0 + params.refine_s * (0.5 if params.lns else 1.0)
+            improved_at = found_at / 1000.0
+            window = min(params.refine_s, budget.remaining_s())
+            star_deadline = improved_at + window * (STAR_SHARE if params.lns else 1.0)
+            best_g = goal.g
+            plan_now = _extract(goal, goals, disappear)
+            best = (_true_cost(plan_now, costs.makespan), plan_now)
+            budget.report(iterations, float(best[0][0]))
             if params.refine_s <= 0:
                 break
             continue
+        if goal is not None and goal.g < best_g:  # LaCAM* found a cheaper way to the goal
+            best_g = goal.g
+            plan_now = _extract(goal, goals, disappear)
+            cost = _true_cost(plan_now, costs.makespan)
+            if best is None or cost < best[0]:  # its cost model is not the true cost: check
+                best = (cost, plan_now)
+                improved_at = budget.elapsed_ms() / 1000.0
+                budget.report(iterations, float(cost[0]))
         who, where = node.tree.popleft()
         depth = who.shape[0]
         if depth < n:  # grow the constraint tree by the next agent in priority order
@@ -242,18 +285,37 @@ def plan(
         result.warnings.append(
             f"refinement stopped at the memory budget ({len(explored)} configurations)"
         )
+    assert best is not None
+    paths = best[1]
+    left = found_at / 1000.0 + params.refine_s - budget.elapsed_ms() / 1000.0
+    if params.lns and stop is None and left > 0:
+        explored.clear()  # LNS needs only the plan: free LaCAM*'s search graph
+        open_.clear()
+        seconds = min(left, budget.remaining_s())
+        paths, steps = lns.improve(
+            paths, graph, dist, starts, goals, stay=not disappear, seconds=seconds, rng=rng,
+            budget=budget, patience_s=params.patience_s, makespan=costs.makespan,
+            report=lambda k, cost: budget.report(iterations + k, cost),
+        )  # fmt: skip
+        result.iterations = iterations + steps
+    return result, paths
+
+
+def _extract(goal: _Node, goals: np.ndarray, disappear: bool) -> list[np.ndarray]:
+    """The per-agent vertex paths of the configurations from the root to ``goal``."""
     configs = []
     at: _Node | None = goal
     while at is not None:
         configs.append(at.config)
         at = at.parent
-    paths = paths_from_configs(np.array(configs[::-1], dtype=np.int32), goals, disappear)
-    left = found_at / 1000.0 + params.refine_s - budget.elapsed_ms() / 1000.0
-    if params.lns and stop is None and not out_of_memory and left > 0:
-        seconds = min(left, budget.remaining_s())
-        paths, _ = lns.improve(paths, graph, dist, starts, goals, stay=not disappear,
-                               seconds=seconds, rng=rng, budget=budget)  # fmt: skip
-    return result, paths
+    return paths_from_configs(np.array(configs[::-1], dtype=np.int32), goals, disappear)
+
+
+def _true_cost(paths: list[np.ndarray], makespan: bool) -> tuple[int, int]:
+    """(objective, the other one) of a plan, from its paths (compared lexicographically)."""
+    lengths = [p.shape[0] - 1 for p in paths]
+    soc, span = sum(lengths), max(lengths, default=0)
+    return (span, soc) if makespan else (soc, span)
 
 
 def _rewrite(

@@ -11,9 +11,16 @@ be the highest.
 constraints (agent → next vertex) and fails when they conflict or when an agent cannot be
 placed. It includes the swap operation of LaCAM2 (Okumura 2023, "Improving LaCAM for scalable
 eventually optimal multi-agent pathfinding", IJCAI), which lets two agents pass each other in
-corridors where plain PIBT would livelock. ``plan`` runs PIBT alone: steps until every agent is
-at its goal, or ``max_steps``. PIBT is incomplete; when it gives up the status is
-``LOCAL_MINIMUM`` (lacam is the complete solver).
+corridors where plain PIBT would livelock. Candidates are sorted by distance to the goal, then
+(our extension) a cell nobody occupies now before one another agent must be pushed out of, then
+a random tie-breaker: fewer pushes, fewer detours (mean suboptimality 1.11 instead of 1.21 over
+ten seeds, 50 agents on random-32-32-10; ``tests/planners/test_mapf_quality.py``).
+
+``plan`` runs PIBT alone: steps until every agent is at its goal, or ``max_steps``; iterated
+(our extension): up to ``runs`` runs, each with new random tie-breakers and the agents' initial
+priorities reshuffled among equal distances, the cheapest plan kept; it stops early at the
+lower bound or when time runs out after a first plan. PIBT is incomplete; when every run gave
+up the status is ``LOCAL_MINIMUM`` (lacam is the complete solver).
 
 Vertices: ``planners.mapf.instance.Graph``; ``-1`` in a configuration is an agent that has
 disappeared (goal_behavior "disappear"), ``UNDECIDED`` a next vertex not chosen yet.
@@ -31,6 +38,7 @@ from planners.mapf.instance import (
     Graph,
     MapfProblem,
     MapfResult,
+    Objective,
     paths_from_configs,
 )
 from planners.params import param
@@ -46,6 +54,15 @@ class PibtParams:
         10_000, doc="Steps after which PIBT gives up (LOCAL_MINIMUM).", ge=1, le=1_000_000
     )
     swap: bool = param(True, doc="LaCAM2's swap operation (agents pass in corridors).")
+    runs: int = param(
+        8,
+        doc="Iterated PIBT (our extension): after the first solution, PIBT runs again with new "
+        "random tie-breakers and shuffled initial priorities, up to this many runs in all "
+        "(fewer when the time limit comes first or a run reaches the lower bound); the "
+        "cheapest plan for the objective is returned. 1 is plain PIBT.",
+        ge=1,
+        le=10_000,
+    )
 
 
 @njit(cache=True)
@@ -137,7 +154,11 @@ def _prepare(i, nb, degree, dist, goals, now, nxt, occ_now, cand, swap):  # type
         cand[i, k] = nb[v, k]
     cand[i, degree[v]] = v
     for k in range(k_count):
-        keys[k] = dist[i, cand[i, k]] + np.random.random()  # noqa: NPY002 - seeded above
+        c = cand[i, k]
+        # distance first; among equals an unoccupied cell before one that would push an agent
+        # (our extension), then the random tie-breaker
+        pushes = 0.5 if c != v and occ_now[c] >= 0 else 0.0
+        keys[k] = dist[i, c] + pushes + 0.5 * np.random.random()  # noqa: NPY002 - seeded above
     for k in range(1, k_count):  # insertion sort
         key, c = keys[k], cand[i, k]
         m = k - 1
@@ -349,11 +370,60 @@ def plan(
     rng: np.random.Generator,
     budget: Budget,
 ) -> tuple[MapfResult, list[np.ndarray] | None]:
-    """PIBT alone; the result and the per-agent vertex paths when solved."""
+    """PIBT alone (iterated: up to ``runs`` runs, the cheapest kept); the result and the
+    per-agent vertex paths when solved."""
     disappear = problem.goal_behavior is GoalBehavior.DISAPPEAR
+    makespan = problem.objective is Objective.MAKESPAN
     n = starts.shape[0]
     work = Workspace(graph, n)
-    priority = initial_priority(dist, starts, graph.size)
+    own = dist[np.arange(n), starts].astype(np.int64)
+    bound = int(own.max()) if makespan and n else int(own.sum())
+    best: list[np.ndarray] | None = None
+    best_key: tuple[int, int] | None = None
+    steps = 0
+    failure = MapfResult(Status.LOCAL_MINIMUM)
+    for attempt in range(params.runs):
+        priority = initial_priority(dist, starts, graph.size)
+        if attempt > 0:  # another run: the same distance order, ties between agents reshuffled
+            priority = np.floor(priority * graph.size) / graph.size + rng.random(n) / graph.size
+        paths, outcome = _one_run(graph, dist, starts, goals, params, disappear, work, priority,
+                                  budget, steps)  # fmt: skip
+        steps += outcome.iterations or 0
+        if paths is not None:
+            costs = np.array([p.shape[0] - 1 for p in paths], dtype=np.int64)
+            soc = int(costs.sum())
+            span = int(costs.max()) if n else 0
+            key = (span, soc) if makespan else (soc, span)
+            if best_key is None or key < best_key:
+                best, best_key = paths, key
+                budget.report(steps, float(key[0]))
+            if key[0] <= bound:
+                break  # proved optimal: nothing to gain
+        elif best is None:
+            failure = outcome  # another run may still succeed (new tie-breakers)
+        if budget.exhausted() is not None:
+            break
+    if best is None:
+        failure.iterations = steps
+        return failure, None
+    return MapfResult(Status.SOLVED, iterations=steps, expanded=attempt + 1), best
+
+
+def _one_run(
+    graph: Graph,
+    dist: np.ndarray,
+    starts: np.ndarray,
+    goals: np.ndarray,
+    params: PibtParams,
+    disappear: bool,
+    work: Workspace,
+    priority: np.ndarray,
+    budget: Budget,
+    steps_before: int,
+) -> tuple[list[np.ndarray] | None, MapfResult]:
+    """One PIBT run from the starts: the paths, or None and the failure (its ``iterations``
+    are the steps run)."""
+    n = starts.shape[0]
     configs = np.empty((min(params.max_steps, 256) + 1, n), dtype=np.int32)
     configs[0] = starts
     t = 0
@@ -369,16 +439,16 @@ def plan(
         )  # fmt: skip
         solved = end < t + steps or _all_done(configs[end], goals, disappear)
         t = end
-        budget.report(t, None)
+        budget.report(steps_before + t, None)
         if solved:
             paths = paths_from_configs(configs[: t + 1], goals, disappear)
-            return MapfResult(Status.SOLVED, iterations=t), paths
+            return paths, MapfResult(Status.SOLVED, iterations=t)
         if t >= params.max_steps:
             message = f"PIBT did not bring every agent to its goal in {params.max_steps} steps"
-            return MapfResult(Status.LOCAL_MINIMUM, iterations=t, message=message), None
+            return None, MapfResult(Status.LOCAL_MINIMUM, iterations=t, message=message)
         stop = budget.exhausted()
         if stop is not None:
-            return MapfResult(stop, iterations=t), None
+            return None, MapfResult(stop, iterations=t)
 
 
 def _all_done(config: np.ndarray, goals: np.ndarray, disappear: bool) -> bool:

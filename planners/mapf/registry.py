@@ -36,8 +36,9 @@ MAPF_REGISTRY: dict[str, MapfSolverSpec] = {
         lacam.plan,
         lacam.LacamParams,
         "LaCAM: depth-first search over configurations with lazily added constraints, PIBT "
-        "as the successor generator; complete; for refine_s LaCAM*'s anytime refinement, then "
-        "MAPF-LNS, improve the solution. The default, for large teams.",
+        "as the successor generator; complete; then, while time remains (until the lower bound "
+        "or patience_s without a cheaper plan), LaCAM*'s anytime refinement and MAPF-LNS "
+        "improve the solution. The default, for large teams.",
         "Okumura, K. (2023). LaCAM: search-based algorithm for quick multi-agent pathfinding. "
         "Proc. AAAI 2023, 11655-11662; Okumura, K. (2023). Improving LaCAM for scalable "
         "eventually optimal multi-agent pathfinding. Proc. IJCAI 2023, 243-251; Li, J., Chen, "
@@ -51,8 +52,9 @@ MAPF_REGISTRY: dict[str, MapfSolverSpec] = {
         pibt.plan,
         pibt.PibtParams,
         "PIBT: one step at a time, agents in priority order take the neighbour nearest their "
-        "goal; priority inheritance with backtracking moves blockers out of the way. Fast, "
-        "incomplete (gives up after max_steps).",
+        "goal (a free cell before an occupied one among equals); priority inheritance with "
+        "backtracking moves blockers out of the way; iterated: up to runs runs with new "
+        "tie-breakers, the cheapest kept. Fast, incomplete (gives up after max_steps).",
         "Okumura, K., Machida, M., Défago, X. and Tamura, Y. (2022). Priority inheritance with "
         "backtracking for iterative multi-agent path finding. Artificial Intelligence 310, "
         "103752.",
@@ -63,8 +65,8 @@ MAPF_REGISTRY: dict[str, MapfSolverSpec] = {
         prioritized.plan,
         prioritized.PrioritizedParams,
         "Prioritized planning: space-time A* for one agent after another around a reservation "
-        "table of the earlier agents, random-order restarts; the classic fleet baseline, "
-        "incomplete.",
+        "table of the earlier agents; restarts after a failed order, then up to improve_orders "
+        "further orders with the cheapest plan kept; the classic fleet baseline, incomplete.",
         "Silver, D. (2005). Cooperative pathfinding. Proc. AIIDE 2005, 117-122; Erdmann, M. and "
         "Lozano-Pérez, T. (1987). On multiple moving objects. Algorithmica 2, 477-521.",
         complete=False,

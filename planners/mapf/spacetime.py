@@ -13,7 +13,9 @@ table): among equally short paths the search prefers fewer conflicts.
 
 Strategy: g is always t (unit steps and waits), so a state (v, t) is reached first along a
 shortest path; beyond ``horizon`` (the last time anything is held) the map is static and states
-collapse to (v, horizon + 1), which bounds the search.
+collapse to (v, horizon + 1), which bounds the search. With "stay" the agent cannot end before
+``goal_free_after + 1``, so f = max(t + h, goal_free_after + 1) (admissible and consistent):
+without it a goal held late made the search expand every (v, t) below that time.
 """
 
 from __future__ import annotations
@@ -92,7 +94,11 @@ def search(  # type: ignore[no-untyped-def]
     nodes = 1
     node_v[0], node_t[0], node_parent[0], node_c[0] = start, 0, -1, 0
     heap = 0
-    _push(heap_key, heap_node, heap, (np.int64(h[start]) << 42) - 0, 0)
+    # With "stay" the agent cannot end before goal_free_after + 1: f = max(t + h, that), an
+    # admissible and consistent bound that keeps the search from expanding every (v, t) below
+    # it when the goal is held late (the "holding time" of MAPF-LNS's low level).
+    earliest = 0 if disappear else goal_free_after + 1
+    _push(heap_key, heap_node, heap, np.int64(max(h[start], earliest)) << 42, 0)
     heap += 1
     best[start] = 0
     expanded = 0
@@ -149,7 +155,7 @@ def search(  # type: ignore[no-untyped-def]
                 heap_key = _grow64(heap_key, cap)
                 heap_node = _grow(heap_node, cap)
             node_v[nodes], node_t[nodes], node_parent[nodes], node_c[nodes] = u, nt, cur, nc
-            f = np.int64(nt + h[u])
+            f = np.int64(max(nt + h[u], earliest))
             key = (f << 42) + (np.int64(nc) << 21) + np.int64((1 << 21) - 1 - min(nt, 2097151))
             _push(heap_key, heap_node, heap, key, nodes)
             heap += 1

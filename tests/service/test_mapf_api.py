@@ -83,7 +83,9 @@ def test_corridor_swap_with_cbs(api: Client) -> None:
 def test_default_solver_is_lacam_and_listed_apart(api: Client) -> None:
     r = api.post("/v1/mapf", json=body(BAY, [((0, 1), (4, 1)), ((4, 1), (0, 1))]))
     assert r.status_code == 200, r.text
-    assert r.json()["algorithm"] == "lacam" and r.json()["params"]["refine_s"] == 1.0
+    assert r.json()["algorithm"] == "lacam"
+    # refines while time remains, but stops once the plan stalls for patience_s
+    assert r.json()["params"]["refine_s"] == 86_400.0 and r.json()["params"]["patience_s"] == 2.0
     catalogue = api.get("/v1/algorithms").json()
     mapf = {a["name"]: a for a in catalogue["mapf_algorithms"]}
     assert list(mapf) == list(MAPF_REGISTRY)
@@ -176,16 +178,20 @@ def test_mapf_job_with_progress(api: Client) -> None:
     job_id = r.json()["id"]
     assert r.json()["algorithm"] == "lacam"
     progress = None
+    costs = []  # the refinement's best cost as the job reports it
     deadline = time.monotonic() + 60
     while True:
         job = api.get(f"/v1/jobs/{job_id}").json()
         progress = job["progress"] or progress
+        if progress is not None and progress["best_length"] is not None:
+            costs.append(progress["best_length"])
         if job["state"] in ("succeeded", "failed", "cancelled"):
             break
         assert time.monotonic() < deadline
         time.sleep(0.05)
     assert job["state"] == "succeeded", job
     assert progress is not None and progress["iteration"] > 0
+    assert costs and costs == sorted(costs, reverse=True)  # only ever cheaper
     recheck(blocked, request, job["result"])
     bad = api.post("/v1/jobs", json=body(BAY, [((0, 1), (4, 1)), ((0, 0), (1, 1))]))
     assert_problem(bad, 422, "START_OCCUPIED")
