@@ -35,12 +35,19 @@ from planners.grid import GridEnv, _is_blocked, _near_int, segment_free_uv
 from planners.problem import Budget, PlanResult, Problem, Status, prepared
 
 _EPS = 1e-7  # widening of the scan's intervals (grid units): a superset, confirmed exactly
-_EXPANSIONS_PER_CHUNK = 1_000  # A* expansions per compiled call between two budget checks
+# Work (cells scanned, lattice points listed, cells walked by line-of-sight tests) per compiled
+# call between two budget checks: a few milliseconds on any map.
+_WORK_PER_CHUNK = 1_000_000
 
 # Node kinds of a lattice point: 0 none; 1-4 a corner with the blocked cell NW, NE, SW, SE
 # (north = smaller row), whose direction (du, dv) from the point is (-1, -1), (1, -1), (-1, 1),
-# (1, 1): the product du * dv is -1 for kinds 2 and 3, +1 for kinds 1 and 4.
-_SIGN = np.array([0, 1, -1, -1, 1], dtype=np.int64)
+# (1, 1) (_QU, _QV); _SIGN = du * dv.
+_QU = np.array([0, -1, 1, -1, 1], dtype=np.int64)
+_QV = np.array([0, -1, -1, 1, 1], dtype=np.int64)
+_SIGN = _QU * _QV
+# What a scan covers: rows above (smaller v), below, and the point's own grid line to either side.
+_UP, _DOWN, _LEFT, _RIGHT = 1, 2, 4, 8
+_ALL = 15
 
 
 @dataclass(frozen=True, eq=False)
@@ -80,16 +87,27 @@ def corners(blocked: np.ndarray) -> GridCorners:
     return GridCorners(blocked, kinds, node_of, node_u, node_v, run_l, run_r)
 
 
+@njit(cache=True)
 def _runs(blocked: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For every free cell the column span [run_l, run_r) of the horizontal free run it is in."""
+    """For every free cell the column span [run_l, run_r) of the horizontal free run it is in
+    (blocked cells: 0, 0)."""
     h, w = blocked.shape
-    free = ~blocked
-    cols = np.broadcast_to(np.arange(w), (h, w))
-    starts = np.where(free & ~np.pad(free, ((0, 0), (1, 0)))[:, :-1], cols, -1)
-    run_l = np.maximum.accumulate(starts, axis=1)
-    ends = np.where(free & ~np.pad(free, ((0, 0), (0, 1)))[:, 1:], cols + 1, w + 1)
-    run_r = np.minimum.accumulate(ends[:, ::-1], axis=1)[:, ::-1]
-    return run_l.astype(np.int32), run_r.astype(np.int32)
+    run_l = np.zeros((h, w), dtype=np.int32)
+    run_r = np.zeros((h, w), dtype=np.int32)
+    for r in range(h):
+        c = 0
+        while c < w:
+            if blocked[r, c]:
+                c += 1
+                continue
+            end = c
+            while end < w and not blocked[r, end]:
+                end += 1
+            for k in range(c, end):
+                run_l[r, k] = c
+                run_r[r, k] = end
+            c = end
+    return run_l, run_r
 
 
 @dataclass
@@ -105,6 +123,7 @@ class Search:
     to_goal: np.ndarray
     stamp: np.ndarray
     found: np.ndarray
+    work: np.ndarray
 
 
 def shortest_path(
@@ -135,9 +154,10 @@ def shortest_path(
         to_goal=np.full(n, np.inf),
         stamp=np.zeros(lattice + 1, dtype=np.int64),
         found=np.empty(lattice, dtype=np.int64),
+        work=np.zeros(1, dtype=np.int64),
     )
     args = (graph.kinds, graph.node_of, graph.node_u, graph.node_v, graph.run_l, graph.run_r)
-    _goal_visibility(blocked, *args, gu, gv, state.to_goal, state.stamp, state.found)
+    _goal_visibility(blocked, *args, gu, gv, state.to_goal, state.stamp, state.found, state.work)
     state.g[n] = 0.0
     state.heap_key[0] = np.hypot(gu - su, gv - sv)
     state.heap_node[0] = n
@@ -148,7 +168,7 @@ def shortest_path(
         state.heap_key, state.heap_node = _astar_chunk(
             blocked, *args, su, sv, gu, gv, state.g, state.parent, state.closed,
             state.heap_key, state.heap_node, state.counters, state.to_goal, state.stamp,
-            state.found, _EXPANSIONS_PER_CHUNK,
+            state.found, state.work, _WORK_PER_CHUNK,
         )  # fmt: skip
         if state.counters[2] != 0:
             break
@@ -204,40 +224,54 @@ def _scan(
     run_r: np.ndarray,
     pu: float,
     pv: float,
+    flags: int,
+    kmin: float,
+    kmax: float,
     stamp: np.ndarray,
     found: np.ndarray,
+    work: np.ndarray,
 ) -> int:
-    """Lattice points of nodes that may be visible from (pu, pv): a superset of the visible ones.
+    """Lattice points of nodes that may be visible from (pu, pv): a superset of the visible ones
+    among the directions ``flags`` (rows above / below, the point's own line left / right) and,
+    in the rows, the wedge ``kmin <= du / |dv| <= kmax``.
 
     Along the point's own grid line: walk while the line has a free cell on one side. Up and
     down: closed intervals of a grid line whose points the point sees (rays through one free run
     per row); from line ``y`` to the next, the rays through ``[a, b]`` that enter and leave the
-    row inside one free run ``[L, R]`` reach ``proj([a, b] ∩ [L, R]) ∩ [L, R]``.
+    row inside one free run ``[L, R]`` reach ``proj([a, b] ∩ [L, R]) ∩ [L, R]``, clipped to the
+    wedge.
     """
     h, w = blocked.shape
     stamp[-1] += 1
     nf = 0
+    steps = 0
     yi = int(np.round(pv))
     on_line = _near_int(pv)
     if on_line:
         ui = int(np.round(pu))
         on_point = _near_int(pu)
-        j = ui + 1 if on_point else int(np.floor(pu)) + 1
-        while j <= w:
-            if _is_blocked(blocked, yi - 1, j - 1) and _is_blocked(blocked, yi, j - 1):
-                break
-            nf = _add(yi, j, j, kinds, stamp, found, nf)
-            j += 1
-        j = ui - 1 if on_point else int(np.floor(pu))
-        while j >= 0:
-            if _is_blocked(blocked, yi - 1, j) and _is_blocked(blocked, yi, j):
-                break
-            nf = _add(yi, j, j, kinds, stamp, found, nf)
-            j -= 1
+        if flags & _RIGHT:
+            j = ui + 1 if on_point else int(np.floor(pu)) + 1
+            while j <= w:
+                if _is_blocked(blocked, yi - 1, j - 1) and _is_blocked(blocked, yi, j - 1):
+                    break
+                nf = _add(yi, j, j, kinds, stamp, found, nf)
+                j += 1
+                steps += 1
+        if flags & _LEFT:
+            j = ui - 1 if on_point else int(np.floor(pu))
+            while j >= 0:
+                if _is_blocked(blocked, yi - 1, j) and _is_blocked(blocked, yi, j):
+                    break
+                nf = _add(yi, j, j, kinds, stamp, found, nf)
+                j -= 1
+                steps += 1
     cap = 2 * w + 8
     cur = np.empty((cap, 2))
     nxt = np.empty((cap, 2))
     for s in (-1, 1):
+        if not flags & (_UP if s < 0 else _DOWN):
+            continue
         if on_line:
             row = yi - 1 if s < 0 else yi
             line = yi + s
@@ -246,33 +280,40 @@ def _scan(
             line = row if s < 0 else row + 1
         if row < 0 or row >= h:
             continue
+        t = abs(line - pv)
+        lo_w, hi_w = pu + kmin * t - _EPS, pu + kmax * t + _EPS
         ncur = 0
         last_l = -1
         for c in (int(np.floor(pu - _EPS)), int(np.floor(pu + _EPS))):
             c = min(max(c, 0), w - 1)
             if not blocked[row, c] and run_l[row, c] != last_l:
                 last_l = run_l[row, c]
-                cur[ncur, 0] = run_l[row, c]
-                cur[ncur, 1] = run_r[row, c]
-                nf = _add(line, cur[ncur, 0], cur[ncur, 1], kinds, stamp, found, nf)
-                ncur += 1
+                na, nb = max(float(run_l[row, c]), lo_w), min(float(run_r[row, c]), hi_w)
+                if na <= nb:
+                    cur[ncur, 0] = na
+                    cur[ncur, 1] = nb
+                    nf = _add(line, na, nb, kinds, stamp, found, nf)
+                    ncur += 1
         while ncur > 0 and (line > 0 if s < 0 else line < h):
             band = line - 1 if s < 0 else line
             nxt_line = line + s
             ratio = (pv - nxt_line) / (pv - line)
+            t = abs(nxt_line - pv)
+            lo_w, hi_w = pu + kmin * t - _EPS, pu + kmax * t + _EPS
             nn = 0
             for k in range(ncur):
                 a, b = cur[k, 0], cur[k, 1]
                 c = min(max(int(np.floor(a - _EPS)), 0), w - 1)
                 while c < w and c <= b + _EPS:
+                    steps += 1
                     if blocked[band, c]:
                         c += 1
                         continue
                     lo_run, hi_run = float(run_l[band, c]), float(run_r[band, c])
                     xa, xb = max(a, lo_run), min(b, hi_run)
                     if xa <= xb + _EPS:
-                        na = max(pu + (xa - pu) * ratio - _EPS, lo_run)
-                        nb = min(pu + (xb - pu) * ratio + _EPS, hi_run)
+                        na = max(pu + (xa - pu) * ratio - _EPS, lo_run, lo_w)
+                        nb = min(pu + (xb - pu) * ratio + _EPS, hi_run, hi_w)
                         if na <= nb:
                             if nn == nxt.shape[0]:
                                 grown = np.empty((2 * nn, 2))
@@ -281,12 +322,48 @@ def _scan(
                             nxt[nn, 0] = na
                             nxt[nn, 1] = nb
                             nf = _add(nxt_line, na, nb, kinds, stamp, found, nf)
+                            steps += int(nb - na) + 1
                             nn += 1
                     c = int(hi_run)
             cur, nxt = nxt, cur
             ncur = nn
             line = nxt_line
+    work[0] += steps + nf
     return nf
+
+
+@njit(cache=True)
+def _wedge(kind: int, du: float, dv: float) -> tuple[int, float, float]:
+    """The directions a shortest path may leave a corner of ``kind`` in after arriving in
+    direction (du, dv): it wraps round the blocked cell, so it turns towards it, at most up to
+    the cell's edge (a taut path; any other turn could be cut short beside the corner). As scan
+    arguments (flags, kmin, kmax); everything when the arrival is ambiguous (nearly on an axis).
+
+    The tangent directions are two closed quadrants: A (du * su <= 0, dv * sv >= 0), bounded by
+    the cell's edge along (0, sv), and B (du * su >= 0, dv * sv <= 0), bounded by (su, 0), where
+    (su, sv) points into the blocked cell. The wedge runs from the arrival to that edge."""
+    su, sv = _QU[kind], _QV[kind]
+    tol = 1e-9 * (abs(du) + abs(dv))
+    if (0.0 < abs(du) <= tol) or (0.0 < abs(dv) <= tol) or (du == 0.0 and dv == 0.0):
+        return _ALL, -np.inf, np.inf
+    in_a = du * su <= 0.0 and dv * sv >= 0.0
+    in_b = du * su >= 0.0 and dv * sv <= 0.0
+    if in_a and not in_b:
+        flags = _UP if sv < 0 else _DOWN
+        if dv == 0.0:
+            flags |= _RIGHT if su < 0 else _LEFT
+            k_in = np.inf if su < 0 else -np.inf
+        else:
+            k_in = du / abs(dv)
+        return flags, min(0.0, k_in), max(0.0, k_in)
+    if in_b and not in_a:
+        flags = _RIGHT if su > 0 else _LEFT
+        k_in = 0.0
+        if dv != 0.0:
+            flags |= _DOWN if dv > 0 else _UP
+            k_in = du / abs(dv)
+        return (flags, k_in, np.inf) if su > 0 else (flags, -np.inf, k_in)
+    return _ALL, -np.inf, np.inf
 
 
 @njit(cache=True)
@@ -311,10 +388,11 @@ def _goal_visibility(
     to_goal: np.ndarray,
     stamp: np.ndarray,
     found: np.ndarray,
+    work: np.ndarray,
 ) -> None:
     """Distance to the goal from every node that sees it (and is tangent), inf elsewhere."""
     w1 = kinds.shape[1]
-    nf = _scan(blocked, kinds, run_l, run_r, gu, gv, stamp, found)
+    nf = _scan(blocked, kinds, run_l, run_r, gu, gv, _ALL, -np.inf, np.inf, stamp, found, work)
     for m in range(nf):
         qv = found[m] // w1
         qu = found[m] - qv * w1
@@ -391,16 +469,19 @@ def _astar_chunk(
     to_goal: np.ndarray,
     stamp: np.ndarray,
     found: np.ndarray,
-    max_expansions: int,
+    work: np.ndarray,
+    max_work: int,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Up to ``max_expansions`` A* expansions (start = n, goal = n + 1); sets counters[2] to 1
-    when the goal is closed, 2 when the open set ran empty."""
+    """A* expansions (start = n, goal = n + 1) until ``max_work`` more work is done; sets
+    counters[2] to 1 when the goal is closed, 2 when the open set ran empty. A corner is
+    expanded only into the wedge its arrival allows (``_wedge``)."""
     n = node_u.shape[0]
     start, goal = n, n + 1
     w1 = kinds.shape[1]
     size = counters[0]
     done = 0
-    while done < max_expansions:
+    stop_at = work[0] + max_work
+    while work[0] < stop_at:
         if size == 0:
             counters[2] = 2
             break
@@ -413,13 +494,17 @@ def _astar_chunk(
             counters[2] = 1
             break
         done += 1
+        flags, kmin, kmax = _ALL, -np.inf, np.inf
         if u == start:
             pu, pv, kind = su, sv, 0
         else:
             pu, pv = float(node_u[u]), float(node_v[u])
             kind = kinds[node_v[u], node_u[u]]
+            p = parent[u]
+            from_u, from_v = (su, sv) if p == start else (float(node_u[p]), float(node_v[p]))
+            flags, kmin, kmax = _wedge(kind, pu - from_u, pv - from_v)
         gu_ = g[u]
-        nf = _scan(blocked, kinds, run_l, run_r, pu, pv, stamp, found)
+        nf = _scan(blocked, kinds, run_l, run_r, pu, pv, flags, kmin, kmax, stamp, found, work)
         for m in range(nf):
             qv = found[m] // w1
             qu = found[m] - qv * w1
@@ -434,6 +519,7 @@ def _astar_chunk(
             cand = gu_ + np.hypot(du, dv)
             if cand >= g[v]:
                 continue
+            work[0] += int(abs(du) + abs(dv)) + 1
             if not segment_free_uv(blocked, pu, pv, float(qu), float(qv)):
                 continue
             g[v] = cand
