@@ -21,7 +21,12 @@ registered map: every query prepares the grid's corners again) under a budget of
 default time limit (``sync_time_limit_s``); reported per query against that limit, with the
 published octile optimum beside the any-angle length.
 
-Run: ``.venv/bin/python benchmarks/visibility.py`` (both parts; ``--part polygons|movingai``)
+Part "large" (``--part large``, not in the default run): the largest grid the service takes
+(2048×2048 = ``max_grid_cells``), random obstacles at 1 %, 5 % and 20 % (``default_rng(0)``),
+one corner-to-corner query each through ``runner.run`` under the same budget.
+
+Run: ``.venv/bin/python benchmarks/visibility.py`` (polygons and movingai;
+``--part polygons|movingai|large``)
 """
 
 from __future__ import annotations
@@ -221,18 +226,38 @@ def movingai_part(count: int) -> None:
             print(f"    other statuses: {others}")
 
 
+def large_part() -> None:
+    limit = Settings().sync_time_limit_s
+    size = 2048
+    print(f"\nvisibility_graph on {size}x{size} random grids, corner to corner, budget {limit:g} s")
+    for density in (0.01, 0.05, 0.20):
+        blocked = np.random.default_rng(0).random((size, size)) < density
+        blocked[-2:, :2] = blocked[:2, -2:] = False
+        problem = Problem(GridEnv(blocked), (0.5, 0.5), (size - 0.5, size - 0.5))
+        t0, c0 = time.perf_counter(), time.thread_time()
+        result = run("visibility_graph", problem, seed=0, budget=Budget(limit))
+        wall, cpu = time.perf_counter() - t0, time.thread_time() - c0
+        print(
+            f"  {density:4.0%}: {result.status.value}, length {result.length}, "
+            f"{result.extras.get('expanded_corners')} corners expanded of "
+            f"{result.extras.get('graph_nodes')}; {wall:.2f} s wall ({cpu:.2f} s CPU)"
+        )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=15, help="our runs per map")
     parser.add_argument("--anchor-repeats", type=int, default=1, help="anchor runs on 'stars'")
     parser.add_argument("--queries", type=int, default=20)
     parser.add_argument("--clock", choices=sorted(CLOCKS), default="cpu")
-    parser.add_argument("--part", choices=["all", "polygons", "movingai"], default="all")
+    parser.add_argument("--part", choices=["all", "polygons", "movingai", "large"], default="all")
     args = parser.parse_args()
     if args.part in ("all", "polygons"):
         polygon_part(args)
     if args.part in ("all", "movingai"):
         movingai_part(args.queries)
+    if args.part == "large":
+        large_part()
 
 
 def polygon_part(args: argparse.Namespace) -> None:

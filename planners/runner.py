@@ -53,6 +53,12 @@ def native_env(
     return env
 
 
+def planning_kind(spec: PlannerSpec, given_kind: str) -> str:
+    """The map kind ``spec`` plans a map of ``given_kind`` in: its own, or a grid as it is when
+    the planner plans grids too (``plans_grids``)."""
+    return given_kind if spec.plans_grids and given_kind == "grid" else spec.kind
+
+
 def endpoint_status(env: GridEnv | PolygonEnv, problem: Problem) -> Status | None:
     """Outside/occupied checks for start then goal; None when both are valid."""
     checks = (
@@ -216,7 +222,7 @@ def _run_local(
     )
     env_key: tuple[Any, ...] = given_key
     status = endpoint_status(given, problem)
-    kind = given_kind if spec.plans_grids and given_kind == "grid" else spec.kind
+    kind = planning_kind(spec, given_kind)
     if status is None:
         if kind != given_kind:
             res = problem.raster_resolution

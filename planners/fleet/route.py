@@ -30,6 +30,7 @@ from planners.runner import (
     DEFAULT_RASTER_CELLS,
     endpoint_status,
     native_env,
+    planning_kind,
     reachable,
     run,
     spec_for,
@@ -111,7 +112,8 @@ def _plan_legs(
             return PlanResult(status, message=message, extras={"waypoint": k})
     goal_distance = 0.0
     if route.goal_tolerance > 0:
-        snapped = _snap(spec.kind, given_kind, base, points[-2], route, options["max_cells"])
+        kind = planning_kind(spec, given_kind)
+        snapped = _snap(kind, given_kind, base, points[-2], route, options["max_cells"])
         if isinstance(snapped, PlanResult):
             return snapped
         if snapped is not None:
