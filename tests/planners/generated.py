@@ -71,8 +71,8 @@ def grid_key(density: float, seed: int) -> str:
 def stored_optima() -> dict[str, dict[str, float]]:
     """``{map key: {"grid": A* length, "any_angle": visibility-graph length}}`` of every
     generated map and Moving AI case, as written by ``python -m tests.planners.generated``
-    (the visibility graph of a 100×100 random grid takes 10–30 s, too long to redo per test;
-    a slow test recomputes a sample)."""
+    (with the polygon route a grid then took, 10–30 s per 100×100 map; the grid visibility
+    graph now recomputes all of them in about a second, and a slow test recomputes a sample)."""
     data: dict[str, dict[str, float]] = json.loads(OPTIMA.read_text())["optima"]
     return data
 

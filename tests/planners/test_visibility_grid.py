@@ -85,7 +85,9 @@ def test_random_grids_match_the_polygon_route(seed: int) -> None:
     assert compared >= 4
 
 
-@pytest.mark.parametrize("name", ["den312d", "random-64-64-10", "warehouse-10-20-10-2-1"])
+@pytest.mark.parametrize(
+    "name", ["den312d", "lak303d", "maze-128-128-2", "random-64-64-10", "warehouse-10-20-10-2-1"]
+)
 def test_moving_ai_maps_match_the_polygon_route(name: str) -> None:
     """Ten scenario queries of each map (Moving AI data in tests/data/movingai)."""
     scen = MOVINGAI / f"{name}-random-1.scen"
