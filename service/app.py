@@ -26,7 +26,7 @@ from service.errors import PROBLEM_JSON
 from service.jobs import start_jobs
 from service.metrics import Metrics
 from service.metrics import router as metrics_router
-from service.middleware import BodyLimit, CatchAll
+from service.middleware import BodyBudget, BodyLimit, CatchAll
 from service.routes import algorithms, batch, health, jobs, mapf, maps, matrix, plan, ui
 from service.settings import Settings
 
@@ -91,8 +91,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.mount(ui.STATIC_URL, ui.static_files(), name="static")
     app.add_middleware(plan.PlanFastPath)  # POST /v1/plan without FastAPI's routing costs
     app.add_middleware(GunzipRequest, max_body_bytes=settings.max_body_bytes)  # gzip bodies
+    # large bodies share a byte budget (bounded memory); over it they wait, then 503
+    app.state.body_budget = budget = BodyBudget(settings.body_budget_bytes, settings.body_wait_s)
     app.add_middleware(
-        BodyLimit, max_body_bytes=settings.max_body_bytes, body_timeout_s=settings.body_timeout_s
+        BodyLimit,
+        max_body_bytes=settings.max_body_bytes,
+        body_timeout_s=settings.body_timeout_s,
+        budget=budget,
     )
     origins = [o.strip() for o in settings.cors_origins.split(",") if o.strip()]
     if origins:  # none by default: browsers on other sites get no CORS headers at all
@@ -208,6 +213,8 @@ BODY_PROBLEMS = {
     "408": "REQUEST_TIMEOUT: the client stopped sending the body (PLANNER_BODY_TIMEOUT_S).",
     "413": "CONTENT_TOO_LARGE: the (inflated) body is over PLANNER_MAX_BODY_BYTES.",
     "415": "UNSUPPORTED_MEDIA_TYPE: the body is not JSON (Content-Type application/json).",
+    "503": "OVERLOADED: other large bodies hold the body budget (PLANNER_BODY_BUDGET_BYTES) "
+    "longer than PLANNER_BODY_WAIT_S; retry after Retry-After seconds.",
 }
 
 
@@ -240,13 +247,17 @@ def _add_security(schema: dict[str, Any]) -> None:
                 operation.setdefault("responses", {}).setdefault("404", map_not_found)
             if "requestBody" in operation:  # the body layers answer these before any route
                 for status, description in BODY_PROBLEMS.items():
-                    operation["responses"].setdefault(
-                        status,
-                        {
-                            "description": description,
-                            "content": {PROBLEM_JSON: {"schema": problem}},
-                        },
-                    )
+                    declared = operation["responses"].get(status)
+                    if declared is not None:  # the route's own (503: its queue) and ours
+                        if description not in declared.get("description", ""):
+                            declared["description"] = (
+                                f"{declared.get('description', '')} Or {description}".strip()
+                            )
+                        continue
+                    operation["responses"][status] = {
+                        "description": description,
+                        "content": {PROBLEM_JSON: {"schema": problem}},
+                    }
         if not name.startswith("/v1"):
             continue
         for operation in path.values():

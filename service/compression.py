@@ -5,7 +5,9 @@ Strategy: the compressed chunks are inflated as they arrive, at most ``CHUNK`` o
 (413) once its output passes ``max_body_bytes``, holding never more than the limit plus one
 chunk. The app then sees a plain body (no ``Content-Encoding``, the inflated
 ``Content-Length``). Other encodings pass through untouched (and are refused with 415 by the
-JSON reader). Sits inside ``BodyLimit``, which bounds the compressed bytes first.
+JSON reader). Sits inside ``BodyLimit``, which bounds the compressed bytes first; the
+inflated bytes are reserved from the body budget (``service.middleware.BodyBudget``) a MiB
+ahead of the output.
 """
 
 from __future__ import annotations
@@ -15,7 +17,14 @@ import zlib
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from service.errors import ProblemError
-from service.middleware import _send_problem
+from service.middleware import (
+    RESERVATION,
+    SMALL_BODY,
+    STEP,
+    Reservation,
+    _send_problem,
+    overloaded,
+)
 
 CHUNK = 64 * 1024
 GZIP_ENCODINGS = frozenset({"gzip", "x-gzip"})
@@ -55,8 +64,13 @@ class Inflater:
         self._inflate = zlib.decompressobj(16 + zlib.MAX_WBITS)
         self._started = False
 
-    def feed(self, data: bytes) -> None:
+    def feed(self, data: bytes, max_out: int | None = None) -> bytes:
+        """Inflate ``data``; with ``max_out``, stop once that many bytes came out and return
+        the part of ``data`` not consumed yet (feed it again), else b""."""
+        out = self.size
         while data:
+            if max_out is not None and self.size - out >= max_out:
+                return data
             self._started = True
             piece = self._inflate.decompress(data, CHUNK)
             self._take(piece)
@@ -66,6 +80,7 @@ class Inflater:
                 self._inflate = zlib.decompressobj(16 + zlib.MAX_WBITS)
                 self._started = False
                 data = rest + data
+        return b""
 
     def _take(self, piece: bytes) -> None:
         self.size += len(piece)
@@ -98,12 +113,31 @@ class GunzipRequest:
             return
         path = str(scope.get("path", ""))
         inflater = Inflater(self.limit)
+        # the inflated body takes its share of the body budget (BodyLimit's reservation) a
+        # step ahead of the output, so a small gzip body cannot inflate past the budget
+        reservation = scope.get(RESERVATION)
+        if not isinstance(reservation, Reservation):
+            reservation = Reservation(None)
+        compressed = 0
         try:
             while True:
                 message = await receive()
                 if message["type"] != "http.request":
                     return  # the client went away
-                inflater.feed(message.get("body", b""))
+                data = message.get("body", b"")
+                compressed += len(data)
+                while data:
+                    # up to 64 KiB of output unreserved (small bodies never wait), then a step
+                    # of output reserved before it is inflated
+                    held = compressed + inflater.size
+                    ahead = STEP if held >= SMALL_BODY else SMALL_BODY - held
+                    reserve = held + ahead if ahead == STEP else held
+                    if not await reservation.grow_to(reserve):
+                        budget = reservation.budget
+                        wait_s = budget.wait_s if budget is not None else 0.0
+                        await _send_problem(send, overloaded(wait_s), path)
+                        return
+                    data = inflater.feed(data, ahead)
                 if not message.get("more_body", False):
                     break
             body = inflater.finish()

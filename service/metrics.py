@@ -3,7 +3,8 @@
 Counted as they happen (a label lookup and an add, ~1 µs): requests and their latency by route
 template and status, plans by algorithm and status, planning time by algorithm, finished jobs
 by state. Read at scrape time from the live objects (nothing per request): queue depth, live
-jobs by state, workers alive, pool rebuilds (worker restarts).
+jobs by state, workers alive, pool rebuilds (worker restarts), the body budget (held bytes,
+waiting bodies, refusals).
 """
 
 from __future__ import annotations
@@ -114,6 +115,25 @@ class LiveCollector(Collector):
             restarts.add_metric((), float(getattr(backend, "rebuilds", 0)))
         yield alive
         yield restarts
+        budget = getattr(state, "body_budget", None)
+        held = GaugeMetricFamily(
+            "planner_body_budget_held_bytes",
+            "Bytes of the body budget held by large request bodies in flight.",
+        )
+        waiting = GaugeMetricFamily(
+            "planner_body_budget_waiting", "Large request bodies waiting for the body budget."
+        )
+        refused = CounterMetricFamily(
+            "planner_body_budget_refused",
+            "Large request bodies answered 503 OVERLOADED after waiting for the body budget.",
+        )
+        if budget is not None:
+            held.add_metric((), float(budget.held))
+            waiting.add_metric((), float(budget.waiting))
+            refused.add_metric((), float(budget.refused))
+        yield held
+        yield waiting
+        yield refused
 
 
 router = APIRouter()

@@ -190,6 +190,17 @@ class Settings(BaseSettings):
     body_timeout_s: float = Field(
         default=30.0, gt=0, description="Seconds a client may pause while sending a body (408)."
     )
+    body_budget_bytes: int = Field(
+        default=32 * 1024 * 1024,
+        ge=0,
+        description="Bytes of request bodies over 64 KiB buffered and worked on at once; more "
+        "wait (then 503 OVERLOADED). 0: no budget.",
+    )
+    body_wait_s: float = Field(
+        default=10.0,
+        gt=0,
+        description="Seconds a large body waits for the body budget before 503 OVERLOADED.",
+    )
     keep_alive_s: int = Field(default=5, ge=1, description="Idle keep-alive connection seconds.")
     db_sync: Literal["normal", "full"] = Field(
         default="normal",

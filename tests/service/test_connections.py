@@ -17,6 +17,7 @@ from pathlib import Path
 
 import httpx
 import pytest
+from prometheus_client.parser import text_string_to_metric_families
 
 from tests.service.conftest import free_port
 from tests.service.maps import grid_request
@@ -42,6 +43,9 @@ class Service:
             "PLANNER_HEADER_TIMEOUT_S": "2",
             "PLANNER_BODY_TIMEOUT_S": "2",
             "PLANNER_MAX_BODY_BYTES": str(16 * 1024 * 1024),
+            # one 14 MiB body at a time; the others wait (long enough on a loaded machine)
+            "PLANNER_BODY_BUDGET_BYTES": str(16 * 1024 * 1024),
+            "PLANNER_BODY_WAIT_S": "60",
         }
         self.log = self.log_path.open("wb")
         self.proc = subprocess.Popen(
@@ -176,13 +180,24 @@ def test_a_stalled_body_gets_408(service: Service) -> None:
     assert b"REQUEST_TIMEOUT" in data and time.monotonic() - started < 6
 
 
+def budget_gauges(url: str) -> tuple[float, float]:
+    """(held bytes, waiting bodies) of the body budget, from /metrics."""
+    found: dict[str, float] = {}
+    for family in text_string_to_metric_families(httpx.get(url + "/metrics", timeout=5).text):
+        for sample in family.samples:
+            found[sample.name] = float(sample.value)
+    return found["planner_body_budget_held_bytes"], found["planner_body_budget_waiting"]
+
+
 def test_over_limit_polygon_bodies_are_refused_in_bounded_memory(service: Service) -> None:
-    """Six 14 MiB bodies of a 1.2 M-vertex polygon at once: every one LIMIT_EXCEEDED from the
-    streaming pre-count (no parse tree), the API process's peak RSS grows by less than
-    500 MiB (it was 1.35 GiB: ~350 MiB per body), /livez keeps answering meanwhile (under 2 s
-    on a loaded 2-core machine).
-    The remaining cost is the buffered body itself and its copies in uvicorn and the ASGI
-    stack (about 60 MiB per body at peak)."""
+    """Six 14 MiB bodies of a 1.2 M-vertex polygon at once, under a 16 MiB body budget: they
+    are read one at a time (the others wait: never more than the budget held), every one is
+    LIMIT_EXCEEDED from the streaming pre-count (no parse tree), the API process's peak RSS
+    grows by less than 160 MiB, and /livez keeps answering (under 2 s on a loaded 2-core
+    machine).
+    Measured on the development machine (load ~8 on 2 cores): +58 MiB with this budget; +208 to
+    +230 MiB without a budget (``PLANNER_BODY_BUDGET_BYTES=0``), +297 MiB before bodies were
+    buffered in one growing buffer; 1.35 GiB before the pre-count."""
     ring = [[i % 997 + 0.5, i % 991 + 0.5] for i in range(1_200_000)]
     body = json.dumps(
         {
@@ -199,7 +214,7 @@ def test_over_limit_polygon_bodies_are_refused_in_bounded_memory(service: Servic
     results: list[int] = []
 
     def send() -> None:
-        with httpx.Client(timeout=60) as client:
+        with httpx.Client(timeout=120) as client:
             r = client.post(
                 service.url + "/v1/plan", content=body, headers={"content-type": "application/json"}
             )
@@ -210,16 +225,24 @@ def test_over_limit_polygon_bodies_are_refused_in_bounded_memory(service: Servic
     for thread in threads:
         thread.start()
     livez: list[float] = []
+    held: list[float] = []
+    waiting: list[float] = []
+    deadline = time.monotonic() + 120
     while any(t.is_alive() for t in threads):
+        assert time.monotonic() < deadline, "six bodies took over 2 minutes"
         started = time.monotonic()
         assert httpx.get(service.url + "/livez", timeout=5).status_code == 200
         livez.append(time.monotonic() - started)
         peak = max(peak, service.rss_mib())
+        now_held, now_waiting = budget_gauges(service.url)
+        held.append(now_held)
+        waiting.append(now_waiting)
         time.sleep(0.05)
     for thread in threads:
         thread.join()
     assert sorted(results) == [0] * 6 + [422] * 6
-    assert peak - before < 500, (before, peak)
+    assert max(held) <= 16 * 2**20 and max(waiting) >= 1, (max(held), max(waiting))
+    assert peak - before < 160, (before, peak)
     assert max(livez) < 2.0, max(livez)  # a shared 2-core machine; 2.5 s before the pre-count
 
 

@@ -214,6 +214,15 @@ def test_queued_jobs_cap_per_key(live: LiveServer) -> None:
     finally:
         for r in held:
             api.post(f"/v1/jobs/{r.json()['id']}/cancel", headers=bearer(BETA))
+    # delta's job ran once the cancelled ones freed the workers: let it end here, not in the
+    # middle of the metrics test's counts
+    deadline = time.monotonic() + 30
+    while api.get(f"/v1/jobs/{ok.json()['id']}", headers=bearer(DELTA)).json()["state"] in (
+        "queued",
+        "running",
+    ):
+        assert time.monotonic() < deadline
+        time.sleep(0.05)
 
 
 def test_host_allow_list_and_cors(live: LiveServer) -> None:
