@@ -24,7 +24,25 @@ request), ``--client httpx`` uses httpx.AsyncClient instead.
 
 Target: zero errors and lost jobs; HTTP throughput >= 50 % of the bare pool's for A*.
 
-Run: ``.venv/bin/python benchmarks/load.py`` (``--seconds 30 --clients 8 --workers 2``)
+Scale-out (issue 16): ``--backend local,dask --store sqlite,postgres --replicas 1,2`` runs every
+combination side by side in one run (each its own service, all started first; their slices
+interleave with each other's and the bare pool's). ``local``/``sqlite``/1 is always among them,
+as the anchor. ``postgres`` is a throwaway cluster (``tests/postgres.py``: ``initdb`` in a temp
+folder, a free port, fsync off as in the tests, so its commits are an upper bound) with one
+fresh database per combination. ``--replicas 2`` runs two API processes on one database with
+``--workers`` split between them (local pools), or on one shared Dask cluster of ``--workers``
+workers (``python -m service.dask_cluster`` scheduler and workers, as deployed), the clients
+split between the replicas; SQLite cannot be shared, so it has no 2-replica combination. With
+``dask`` among the backends, the Dask per-task overhead is measured first (``--overhead-tasks``):
+the same tiny A* task (3 x 3 grid, ~0.25 ms of planning) through ``LocalBackend.run`` and
+``DaskBackend.run`` (two workers each, in this process), interleaved in slices; overhead = Dask's
+median latency minus the local pool's, one task at a time, and the same for the wall time per
+task with 8 tasks in flight (saturation). Targets: Dask per-task overhead <= 3 ms; PostgreSQL job
+throughput >= SQLite's (same backend); 2 replicas vs 1 reported.
+
+Run: ``.venv/bin/python benchmarks/load.py`` (``--seconds 30 --clients 8 --workers 2``);
+scale-out: ``.venv/bin/python benchmarks/load.py --backend local,dask --store sqlite,postgres
+--replicas 1,2``
 """
 
 from __future__ import annotations
@@ -32,16 +50,20 @@ from __future__ import annotations
 import argparse
 import asyncio
 import concurrent.futures
+import contextlib
+import itertools
 import json
 import multiprocessing
 import os
 import signal
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
 import threading
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -181,12 +203,18 @@ def descendants(pid: int) -> list[int]:
     return found
 
 
-def cpu_snapshot(server: int, pool: concurrent.futures.ProcessPoolExecutor) -> dict[str, float]:
-    """CPU seconds so far: API process, its pool, bare pool workers, this load generator."""
+def cpu_snapshot(
+    servers: Sequence[int],
+    pool: concurrent.futures.ProcessPoolExecutor,
+    cluster: Sequence[int] = (),
+) -> dict[str, float]:
+    """CPU seconds so far: the API processes, their pools (or Dask clusters), bare pool workers,
+    this load generator."""
     bare = list(getattr(pool, "_processes", {}) or {})
+    pooled = [p for s in servers for p in descendants(s)]
     return {
-        "api": cpu_seconds(server),
-        "api-pool": sum(cpu_seconds(p) for p in descendants(server)),
+        "api": sum(cpu_seconds(s) for s in servers),
+        "api-pool": sum(cpu_seconds(p) for p in [*pooled, *cluster]),
         "bare-pool": sum(cpu_seconds(p) for p in bare),
         "driver": time.process_time(),
     }
@@ -205,13 +233,22 @@ def rss_kib(pid: int) -> int:
     return total
 
 
-def store_latency(n: int = 500) -> str:
-    """p50/p99 of the SQLite store's create and update, each through its thread, as awaited."""
+def store_latency(n: int = 500, postgres_url: str | None = None) -> str:
+    """p50/p99 of a store's create and update as awaited from the loop: the SQLite store
+    (through its thread), or with ``postgres_url`` the PostgreSQL store."""
     from service.store import JobRecord, JobState, SqliteJobStore
 
     async def measure() -> str:
         with tempfile.TemporaryDirectory(prefix="store-") as tmp:
-            store = SqliteJobStore(Path(tmp) / "jobs.sqlite3")
+            store: Any
+            if postgres_url is None:
+                store = SqliteJobStore(Path(tmp) / "jobs.sqlite3")
+                what = "SQLite, WAL, synchronous=NORMAL"
+            else:
+                from service.store.postgres import PostgresJobStore
+
+                store = PostgresJobStore(postgres_url)
+                what = "PostgreSQL, loopback, fsync off"
             await store.open()
             request = requests()["astar"]
             creates, updates = [], []
@@ -230,7 +267,7 @@ def store_latency(n: int = 500) -> str:
             return 1000 * sorted(xs)[int(f * (len(xs) - 1))]
 
         return (
-            f"job store (SQLite, WAL, synchronous=NORMAL) awaited from the loop, {n} jobs: "
+            f"job store ({what}) awaited from the loop, {n} jobs: "
             f"create p50 {q(creates, 0.5):.3f} ms p99 {q(creates, 0.99):.3f} ms; "
             f"update p50 {q(updates, 0.5):.3f} ms p99 {q(updates, 0.99):.3f} ms"
         )
@@ -239,13 +276,18 @@ def store_latency(n: int = 500) -> str:
 
 
 class MemorySampler(threading.Thread):
-    def __init__(self, pid: int) -> None:
+    """Peak RSS (with descendants) of the deployment being driven (``active``), every 50 ms."""
+
+    def __init__(self) -> None:
         super().__init__(daemon=True)
-        self.pid, self.peak, self.stopped = pid, 0, threading.Event()
+        self.active: Deployment | None = None
+        self.stopped = threading.Event()
 
     def run(self) -> None:
         while not self.stopped.wait(0.05):
-            self.peak = max(self.peak, rss_kib(self.pid))
+            dep = self.active
+            if dep is not None:
+                dep.peak_kib = max(dep.peak_kib, sum(rss_kib(p) for p in dep.pids))
 
 
 # -- the HTTP side -----------------------------------------------------------------------------
@@ -257,7 +299,11 @@ def free_port() -> int:
         return int(sock.getsockname()[1])
 
 
-def start_service(workers: int, db: Path, log: Path) -> tuple[subprocess.Popen[bytes], str]:
+def start_service(
+    workers: int, db: Path, log: Path, extra: dict[str, str] | None = None
+) -> tuple[subprocess.Popen[bytes], str]:
+    """``python -m service`` on a free port (``extra``: more PLANNER_* settings); waits for
+    /readyz. Its own session, so that ``stop_service`` ends its process group."""
     port = free_port()
     env = {
         **os.environ,
@@ -268,13 +314,15 @@ def start_service(workers: int, db: Path, log: Path) -> tuple[subprocess.Popen[b
         "PLANNER_ACCESS_LOG": "false",
         "PLANNER_LOG_LEVEL": "warning",
         "PLANNER_MAX_QUEUE": "1024",
+        **(extra or {}),
     }
-    out = log.open("wb")
+    out = log.open("ab")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "service"], cwd=ROOT, env=env, stdout=out, stderr=out
-    )
+        [sys.executable, "-m", "service"], cwd=ROOT, env=env, stdout=out, stderr=out,
+        start_new_session=True,
+    )  # fmt: skip
     base = f"http://127.0.0.1:{port}"
-    deadline = time.monotonic() + 180
+    deadline = time.monotonic() + 240
     while True:
         if proc.poll() is not None:
             raise RuntimeError(f"service exited: {log.read_text()[-2000:]}")
@@ -284,8 +332,21 @@ def start_service(workers: int, db: Path, log: Path) -> tuple[subprocess.Popen[b
         except httpx.HTTPError:
             pass
         if time.monotonic() > deadline:
-            raise RuntimeError("service did not become ready")
+            stop_service(proc)
+            raise RuntimeError(f"service did not become ready: {log.read_text()[-2000:]}")
         time.sleep(0.1)
+
+
+def stop_service(proc: subprocess.Popen[bytes]) -> None:
+    """SIGTERM to the service's process group (its pool or Dask cluster), SIGKILL after 60 s."""
+    with contextlib.suppress(ProcessLookupError):
+        os.killpg(proc.pid, signal.SIGTERM)
+    try:
+        proc.wait(timeout=60)
+    except subprocess.TimeoutExpired:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait()
 
 
 class RawClient:
@@ -473,6 +534,191 @@ def bare_slice(
     phase.elapsed += time.perf_counter() - t0
 
 
+# -- scale-out: deployments and the Dask per-task overhead --------------------------------------
+
+
+@dataclass
+class Deployment:
+    """One combination of backend, store and replica count: its API processes (and, for Dask
+    with several replicas, the shared cluster's scheduler and worker processes)."""
+
+    backend: str
+    store: str
+    replicas: int
+    procs: list[subprocess.Popen[bytes]] = field(default_factory=list)
+    bases: list[str] = field(default_factory=list)
+    cluster: list[subprocess.Popen[bytes]] = field(default_factory=list)
+    idle_kib: int = 0
+    peak_kib: int = 0
+
+    @property
+    def label(self) -> str:
+        return f"{self.backend}+{self.store}" + (f" x{self.replicas}" if self.replicas > 1 else "")
+
+    @property
+    def pids(self) -> list[int]:
+        return [p.pid for p in [*self.procs, *self.cluster]]
+
+    def start(self, workers: int, tmp: Path, postgres: str | None) -> None:
+        name = self.label.replace("+", "-").replace(" ", "")
+        env = {"PLANNER_BACKEND": self.backend, "PLANNER_STORE": self.store}
+        if self.store == "postgres":
+            from tests.conftest import new_database
+
+            assert postgres is not None
+            env["PLANNER_POSTGRES_URL"] = new_database(postgres)
+        per_replica = workers if self.replicas == 1 else max(1, workers // self.replicas)
+        if self.backend == "dask" and self.replicas > 1:  # one cluster shared by the replicas
+            env["PLANNER_DASK_SCHEDULER"] = self._start_cluster(workers, tmp / f"{name}.dask.log")
+        for i in range(self.replicas):
+            extra = {**env, "PLANNER_REPLICA_ID": f"{name}-{i}"}
+            proc, base = start_service(
+                per_replica, tmp / f"{name}-{i}.sqlite3", tmp / f"{name}-{i}.log", extra
+            )
+            self.procs.append(proc)
+            self.bases.append(base)
+
+    def _start_cluster(self, workers: int, log: Path) -> str:
+        """``python -m service.dask_cluster`` scheduler and ``workers`` workers (the deployed
+        topology); returns the scheduler's address once every worker joined."""
+        from distributed import Client
+
+        address = f"tcp://127.0.0.1:{free_port()}"
+        out = log.open("ab")
+        base = [sys.executable, "-m", "service.dask_cluster"]
+        for part in (
+            ["scheduler", "--port", address.rsplit(":", 1)[1]],
+            ["worker", address, "--nworkers", str(workers)],
+        ):
+            self.cluster.append(
+                subprocess.Popen(
+                    [*base, *part], cwd=ROOT, stdout=out, stderr=out, start_new_session=True
+                )  # fmt: skip
+            )
+        with Client(address, timeout=120) as client:
+            client.wait_for_workers(workers, timeout=240)
+        return address
+
+    def stop(self) -> None:
+        for proc in [*self.procs, *reversed(self.cluster)]:
+            stop_service(proc)
+
+
+async def drive_split(
+    dep: Deployment, phase: Phase, body: dict[str, Any], kind: str, seconds: float,
+    clients: int, lean: bool,
+) -> None:  # fmt: skip
+    """``drive`` with ``clients`` spread over the deployment's replicas, into one phase."""
+    if len(dep.bases) == 1:
+        await drive(dep.bases[0], phase, body, kind, seconds, clients, lean)
+        return
+    parts = [Phase(phase.name) for _ in dep.bases]
+    n = len(dep.bases)
+    share = [clients // n + (i < clients % n) for i in range(n)]
+    await asyncio.gather(
+        *(
+            drive(b, p, body, kind, seconds, k, lean)
+            for b, p, k in zip(dep.bases, parts, share, strict=True)
+            if k > 0
+        )
+    )
+    for part in parts:
+        phase.latencies += part.latencies
+        phase.errors += part.errors
+        phase.job_ids += part.job_ids
+    phase.elapsed += max(p.elapsed for p in parts)
+
+
+def tiny_task(i: int) -> Any:
+    """The overhead probe: A* on a 3 x 3 grid (~0.25 ms of planning in-process)."""
+    from planners.grid import GridEnv
+    from planners.problem import Problem
+    from service.worker import Task
+
+    env = GridEnv.from_rows(["...", ".#.", "..."])
+    return Task(f"t{i}", "astar", Problem(env, (0.5, 0.5), (2.5, 2.5)), {}, 1, 10.0)
+
+
+TINY = {"map": {"kind": "grid", "rows": ["...", ".#.", "..."]}, "start": [0.5, 0.5],
+        "goal": [2.5, 2.5], "algorithm": "astar", "seed": 1}  # fmt: skip
+
+
+async def one_at_a_time_ms(backend: Any, n: int, offset: int) -> list[float]:
+    times = []
+    for i in range(n):
+        t0 = time.perf_counter()
+        await backend.run(tiny_task(offset + i))
+        times.append(1000 * (time.perf_counter() - t0))
+    return times
+
+
+async def saturated_ms(backend: Any, n: int, in_flight: int, offset: int) -> float:
+    """Wall time per task with ``in_flight`` tasks always submitted (a closed loop)."""
+    queue = iter(range(n))
+
+    async def lane() -> None:
+        for i in queue:
+            await backend.run(tiny_task(offset + i))
+
+    t0 = time.perf_counter()
+    await asyncio.gather(*(lane() for _ in range(in_flight)))
+    return 1000 * (time.perf_counter() - t0) / n
+
+
+async def dask_overhead(total: int, workers: int, slices: int = 6) -> tuple[float, float]:
+    """Print the per-task latencies of ``LocalBackend`` and ``DaskBackend`` (interleaved);
+    returns Dask's overhead over the local pool (one at a time, saturated), in ms."""
+    from service.backends.dask import DaskBackend
+    from service.backends.local import LocalBackend
+
+    local, dask = LocalBackend(workers), DaskBackend(workers)
+    await local.start()
+    await dask.start()
+    try:
+        inproc = []
+        for _ in range(200):
+            t0 = time.perf_counter()
+            run("astar", tiny_task(0).problem, {}, seed=1)
+            inproc.append(1000 * (time.perf_counter() - t0))
+        await one_at_a_time_ms(dask, 20, 900_000)  # the workers' first tasks
+        await one_at_a_time_ms(local, 20, 900_000)
+        one: dict[str, list[float]] = {"local": [], "dask": []}
+        sat: dict[str, list[float]] = {"local": [], "dask": []}
+        for k in range(slices):
+            for name, backend in (("local", local), ("dask", dask)):
+                one[name] += await one_at_a_time_ms(backend, total // slices, 10_000 * k)
+                sat[name].append(await saturated_ms(backend, total // slices, 8, 10_000 * k))
+    finally:
+        await dask.close()
+        await local.close()
+    base = statistics.median(inproc)
+    print(
+        f"Dask per-task overhead: tiny A* (3x3), {total} tasks per backend, {workers} workers "
+        f"each, interleaved in {slices} slices; in-process runner.run median {base:.3f} ms"
+    )
+    med = {name: statistics.median(xs) for name, xs in one.items()}
+    for name, xs in one.items():
+        p99 = sorted(xs)[int(0.99 * len(xs)) - 1]
+        print(f"  one at a time  {name:<6} median {med[name]:.3f} ms  p99 {p99:.3f} ms")
+    wall = {name: statistics.median(xs) for name, xs in sat.items()}
+    for name in sat:
+        print(f"  8 in flight    {name:<6} wall per task {wall[name]:.3f} ms")
+    latency, saturated = med["dask"] - med["local"], wall["dask"] - wall["local"]
+    print(
+        f"  overhead (Dask - local): one at a time {latency:.2f} ms, at saturation "
+        f"{saturated:.2f} ms wall per task ({workers * saturated:.2f} ms of worker time)"
+    )
+    return latency, saturated
+
+
+def parse_list(text: str, allowed: Sequence[str]) -> list[str]:
+    items = [t.strip() for t in text.split(",") if t.strip()]
+    bad = [t for t in items if t not in allowed]
+    if bad or not items:
+        raise argparse.ArgumentTypeError(f"choose from {', '.join(allowed)} (comma-separated)")
+    return items
+
+
 # -- main --------------------------------------------------------------------------------------
 
 
@@ -493,73 +739,180 @@ def main() -> None:
     parser.add_argument(
         "--rounds", type=int, default=5, help="slices per phase, interleaved with the bare pool"
     )
+    parser.add_argument(
+        "--backend", type=lambda t: parse_list(t, ["local", "dask"]), default=["local"],
+        help="planning backends, e.g. local,dask",
+    )  # fmt: skip
+    parser.add_argument(
+        "--store", type=lambda t: parse_list(t, ["sqlite", "postgres"]), default=["sqlite"],
+        help="job stores, e.g. sqlite,postgres",
+    )  # fmt: skip
+    parser.add_argument(
+        "--replicas", type=lambda t: parse_list(t, ["1", "2"]), default=["1"],
+        help="API replicas on one store, e.g. 1,2 (2 only with postgres)",
+    )  # fmt: skip
+    parser.add_argument(
+        "--overhead-tasks", type=int, default=300, help="tasks per backend, Dask overhead probe"
+    )
     args = parser.parse_args()
     per_phase = args.seconds / 4
     slice_s = per_phase / args.rounds
     lean = args.client == "raw"
     bodies = requests(args.astar)
+    combos = [("local", "sqlite", 1)] + [
+        (b, s, int(r))
+        for b, s, r in itertools.product(args.backend, args.store, args.replicas)
+        if (b, s, int(r)) != ("local", "sqlite", 1) and (s == "postgres" or r == "1")
+    ]
+    deployments = [Deployment(b, s, r) for b, s, r in combos]
+    scaled = len(deployments) > 1
+    overhead = asyncio.run(dask_overhead(args.overhead_tasks, args.workers)) if (
+        "dask" in args.backend
+    ) else None  # fmt: skip
+    if overhead is not None:  # one client, one tiny plan at a time, through the service
+        bodies["tiny"] = TINY
 
-    # HTTP and bare-pool slices alternate, so that other load on the machine hits both alike.
-    phases = {f"{c}/{k}": Phase(f"{c}/{k}") for c in bodies for k in ("plan", "jobs", "bare")}
-    with tempfile.TemporaryDirectory(prefix="load-") as tmp:
-        proc, base = start_service(args.workers, Path(tmp) / "jobs.sqlite3", Path(tmp) / "log")
-        sampler = MemorySampler(proc.pid)
+    def clients_for(case: str) -> int:
+        return 1 if case == "tiny" else args.clients
+
+    # HTTP and bare-pool slices alternate, so that other load on the machine hits all alike.
+    phases: dict[tuple[str, str], Phase] = {
+        (dep.label, f"{c}/{k}"): Phase(f"{c}/{k}")
+        for dep in deployments
+        for c in bodies
+        for k in ("plan", "jobs")
+    }
+    bare = {c: Phase(f"{c}/bare") for c in bodies}
+    needs_pg = any(dep.store == "postgres" for dep in deployments)
+    with contextlib.ExitStack() as stack:
+        tmp = Path(stack.enter_context(tempfile.TemporaryDirectory(prefix="load-")))
+        postgres = None
+        if needs_pg:
+            from tests.postgres import PostgresCluster
+
+            postgres = stack.enter_context(PostgresCluster())
+        sampler = MemorySampler()
         sampler.start()
         pool = bare_pool(args.workers)
         try:
-            idle_kib = rss_kib(proc.pid)
+            for dep in deployments:
+                dep.start(args.workers, tmp, postgres)
+                dep.idle_kib = sum(rss_kib(p) for p in dep.pids)
             for case, body in bodies.items():
                 for _ in range(args.rounds):
-                    for kind in ("plan", "jobs"):
-                        phase = phases[f"{case}/{kind}"]
-                        before = cpu_snapshot(proc.pid, pool)
-                        asyncio.run(drive(base, phase, body, kind, slice_s, args.clients, lean))
-                        phase.add_cpu(before, cpu_snapshot(proc.pid, pool))
-                    phase = phases[f"{case}/bare"]
-                    before = cpu_snapshot(proc.pid, pool)
-                    bare_slice(pool, body, phase, slice_s, args.clients)
-                    phase.add_cpu(before, cpu_snapshot(proc.pid, pool))
-            listed = audit_jobs(base, list(phases.values()))
+                    for dep in deployments:
+                        sampler.active = dep
+                        for kind in ("plan", "jobs"):
+                            phase = phases[dep.label, f"{case}/{kind}"]
+                            servers, cluster = (
+                                [p.pid for p in dep.procs],
+                                dep.pids[len(dep.procs) :],
+                            )
+                            before = cpu_snapshot(servers, pool, cluster)
+                            asyncio.run(drive_split(dep, phase, body, kind, slice_s,
+                                                    clients_for(case), lean))  # fmt: skip
+                            phase.add_cpu(before, cpu_snapshot(servers, pool, cluster))
+                    sampler.active = None
+                    before = cpu_snapshot([], pool)
+                    bare_slice(pool, body, bare[case], slice_s, clients_for(case))
+                    bare[case].add_cpu(before, cpu_snapshot([], pool))
+            listed = {
+                dep.label: audit_jobs(
+                    dep.bases[0], [p for (lb, _), p in phases.items() if lb == dep.label]
+                )
+                for dep in deployments
+            }
+            pg_latency = store_latency(postgres_url=postgres) if postgres else None
         finally:
             pool.shutdown()
             sampler.stopped.set()
             sampler.join()
-            proc.send_signal(signal.SIGTERM)
-            try:
-                proc.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+            for dep in deployments:
+                dep.stop()
 
-    submitted = sum(len(p.job_ids) for p in phases.values())
     print(
         f"load: {args.clients} concurrent {args.client} clients, {per_phase:g} s per case "
         f"({args.rounds} slices interleaved with the bare pool's), "
         f"pool of {args.workers} on {os.cpu_count()} CPUs, loopback; A*: {args.astar}; "
         f"ACO: {ACO} ants=10 iterations=20, 30x30 grid"
+        + ("; tiny: A* 3x3, 1 client" if "tiny" in bodies else "")
     )
-    print(HEADER)
-    for phase in phases.values():
-        print(phase.row())
-    for phase in phases.values():
-        print(phase.cpu_row())
-    print(
-        f"server RSS (with pool): idle {idle_kib / 1024:.0f} MiB, "
-        f"peak {sampler.peak / 1024:.0f} MiB"
-    )
-    print(f"jobs submitted {submitted}, listed by GET /v1/jobs {listed}")
+    label = (lambda lb: f"{lb:<18} ") if scaled else (lambda lb: "")
+    print(label("deployment") + HEADER)
+    anchor = deployments[0].label
+    for case in bodies:
+        for dep in deployments:
+            for kind in ("plan", "jobs"):
+                print(label(dep.label) + phases[dep.label, f"{case}/{kind}"].row())
+        print(label("bare pool") + bare[case].row())
+    for case in bodies:
+        for dep in deployments:
+            for kind in ("plan", "jobs"):
+                print(label(dep.label) + phases[dep.label, f"{case}/{kind}"].cpu_row())
+        print(label("bare pool") + bare[case].cpu_row())
+    for dep in deployments:
+        submitted = sum(len(p.job_ids) for (lb, _), p in phases.items() if lb == dep.label)
+        print(
+            label(dep.label) + f"RSS (API processes with their pools/cluster): idle "
+            f"{dep.idle_kib / 1024:.0f} MiB, peak {dep.peak_kib / 1024:.0f} MiB; "
+            f"jobs submitted {submitted}, listed by GET /v1/jobs {listed[dep.label]}"
+        )
     print(store_latency())
-    by_name = phases
+    if pg_latency:
+        print(pg_latency)
+
+    def tput(lb: str, name: str) -> float:
+        return phases[lb, name].throughput
+
     for case in ("astar", "aco"):
         for kind in ("plan", "jobs"):
-            ratio = by_name[f"{case}/{kind}"].throughput / max(
-                1e-9, by_name[f"{case}/bare"].throughput
-            )
-            print(f"{case}/{kind} throughput / bare pool: {ratio:.2f}")
+            ratio = tput(anchor, f"{case}/{kind}") / max(1e-9, bare[case].throughput)
+            print(label(anchor) + f"{case}/{kind} throughput / bare pool: {ratio:.2f}")
     errors = sum(p.errors for p in phases.values())
-    lost = sum(p.lost or 0 for p in phases.values()) + abs(listed - submitted)
-    astar_ratio = by_name["astar/plan"].throughput / max(1e-9, by_name["astar/bare"].throughput)
+    lost = 0
+    for dep in deployments:
+        mine = [p for (lb, _), p in phases.items() if lb == dep.label]
+        lost += sum(p.lost or 0 for p in mine) + abs(
+            listed[dep.label] - sum(len(p.job_ids) for p in mine)
+        )
+    astar_ratio = tput(anchor, "astar/plan") / max(1e-9, bare["astar"].throughput)
     ok = errors == 0 and lost == 0 and astar_ratio >= 0.5
-    print(f"target (0 errors, 0 lost, A* HTTP >= 50 % of bare): {'met' if ok else 'NOT met'}")
+    totals = f" ({errors} errors, {lost} lost over all deployments)" if scaled else ""
+    print(
+        f"target (0 errors, 0 lost, A* HTTP >= 50 % of bare): {'met' if ok else 'NOT met'}{totals}"
+    )
+    labels = {(d.backend, d.store, d.replicas): d.label for d in deployments}
+    for backend in args.backend:
+        sq, pg = labels.get((backend, "sqlite", 1)), labels.get((backend, "postgres", 1))
+        if sq and pg:
+            ratios = {c: tput(pg, f"{c}/jobs") / max(tput(sq, f"{c}/jobs"), 1e-9)
+                      for c in ("astar", "aco")}  # fmt: skip
+            verdict = "met" if min(ratios.values()) >= 1.0 else "NOT met"
+            print(f"{backend}: PostgreSQL / SQLite job throughput: A* {ratios['astar']:.2f}, "
+                  f"ACO {ratios['aco']:.2f} (target >= 1.00: {verdict})")  # fmt: skip
+        one, two = labels.get((backend, "postgres", 1)), labels.get((backend, "postgres", 2))
+        if one and two:
+            r = {
+                c: tput(two, f"{c}/jobs") / max(tput(one, f"{c}/jobs"), 1e-9)
+                for c in ("astar", "aco")
+            }
+            print(
+                f"{backend}: 2 replicas / 1 replica on PostgreSQL ({args.workers} workers in all): "
+                f"A* jobs {r['astar']:.2f}, ACO jobs {r['aco']:.2f}"
+            )
+    if overhead is not None:
+        sq = labels.get(("dask", "sqlite", 1)) or labels.get(("dask", "postgres", 1))
+        if sq is not None:
+            local = labels.get(("local", sq.split("+")[1], 1), anchor)
+            for kind in ("plan", "jobs"):
+                extra = phases[sq, f"tiny/{kind}"].quantile_ms(0.5) - phases[
+                    local, f"tiny/{kind}"
+                ].quantile_ms(0.5)
+                print(f"tiny {kind} one at a time through the service: {sq} p50 - {local} p50 "
+                      f"= {extra:.2f} ms")  # fmt: skip
+        verdict = "met" if overhead[0] <= 3.0 and overhead[1] <= 3.0 else "NOT met"
+        print(f"target (Dask per-task overhead <= 3 ms, one at a time and saturated): {verdict} "
+              f"({overhead[0]:.2f} ms, {overhead[1]:.2f} ms)")  # fmt: skip
 
 
 if __name__ == "__main__":

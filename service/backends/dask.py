@@ -13,6 +13,9 @@ Same contract as ``LocalBackend`` (the job manager and ``POST /v1/plan`` cannot 
 - Cancel: a ``distributed.Event`` per submission (polled by the worker's budget).
 - Hard cap: ``reap`` sets the event, waits the grace period, then restarts the worker still
   processing the task (``Client.restart_workers``); the task fails as lost.
+- Streams: ``distributed`` batches each stream's messages with a hard-coded interval (10 ms
+  client → scheduler, 5 ms scheduler → worker); ``dask_streams`` shortens them to 0.5 ms on the
+  client, the scheduler (a scheduler plugin) and the workers (the warm-up plugin).
 - Crash triage: the scheduler runs with ``allowed-failures = 0``, so a task whose worker dies
   fails at once with ``KilledWorker`` → ``WorkerLost(suspect=True)``; tasks on other workers are
   untouched. The job manager retries it (a fresh key) and fails it with ``WORKER_LOST`` after
@@ -38,6 +41,7 @@ from distributed.scheduler import KilledWorker
 
 from planners.problem import PlanResult, Progress
 from service.backends import with_map_on_miss
+from service.backends.dask_streams import StreamIntervals, shorten
 from service.backends.dask_worker import PROGRESS_TOPIC, WarmUp, cancel_event_name, execute
 from service.backends.local import WorkerLost
 from service.worker import Task
@@ -93,6 +97,12 @@ class DaskBackend:
             self._client = await Client(self._cluster, asynchronous=True)
         else:
             self._client = await Client(self.scheduler, asynchronous=True)
+        shorten(self._client.scheduler_comm)  # see dask_streams: 10 ms → 0.5 ms
+        try:  # a remote scheduler unpickles the plugin: it needs this package installed
+            await self._client.register_plugin(StreamIntervals())
+        except Exception:
+            log.warning("the Dask scheduler refused the stream-interval plugin; its streams "
+                        "keep distributed's batching intervals", exc_info=True)  # fmt: skip
         await self._client.register_plugin(WarmUp(self.warm))
         await self._client.wait_for_workers(1 if self.scheduler else self.workers)
         self._client.subscribe_topic(PROGRESS_TOPIC, self._on_event)
@@ -219,6 +229,7 @@ class DaskBackend:
     # -- internals ------------------------------------------------------------------------
     async def _refresh_workers(self) -> None:
         """The scheduler's worker list (an asynchronous client caches no per-worker info)."""
+        shorten(self.client.scheduler_comm)  # a reconnected client has a new stream
         identity = await self.client.scheduler.identity(n_workers=-1)
         addresses = set(identity.get("workers", {}))
         known = {a: pid for a, pid in self._workers.items() if a in addresses}

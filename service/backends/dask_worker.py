@@ -23,6 +23,7 @@ from distributed.diagnostics.plugin import WorkerPlugin
 
 from planners.problem import Budget
 from planners.runner import warm_up
+from service.backends.dask_streams import shorten
 from service.worker import PROGRESS_INTERVAL_S, AnyResult, AnyTask, plan_task
 
 PROGRESS_TOPIC = "planner-progress"
@@ -34,7 +35,8 @@ def cancel_event_name(key: str) -> str:
 
 
 class WarmUp(WorkerPlugin):
-    """Compile (load from cache) every numba kernel when a worker starts, before any task."""
+    """Compile (load from cache) every numba kernel when a worker starts, before any task, and
+    shorten the worker's stream interval (``dask_streams``)."""
 
     name = "planner-warm-up"
 
@@ -42,6 +44,7 @@ class WarmUp(WorkerPlugin):
         self.warm = warm
 
     async def setup(self, worker: Any) -> None:
+        shorten(worker.batched_stream)  # the worker's stream to the scheduler: 2 ms → 0.5 ms
         if self.warm:  # in a thread: the worker's event loop keeps sending heartbeats
             await asyncio.to_thread(warm_up)
 

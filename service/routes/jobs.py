@@ -256,6 +256,11 @@ async def job_events(
     (iteration, best length so far, elapsed ms; one per iteration), then ``result`` and/or
     ``error``; then the stream closes."""
     subscription = manager.subscribe(job_id) or await manager.subscribe_remote(job_id)
+    if subscription is not None and subscription[0].state.terminal:
+        # finished, its final write still in flight (the record in memory is complete): as
+        # for a finished job, and no second ``state`` when that write is announced
+        manager.unsubscribe(job_id, subscription[1])
+        subscription = None
     if subscription is None:  # already finished (or gone): tell the end and close
         record = await manager.get(job_id)
         if record is not None:

@@ -230,19 +230,27 @@ class PostgresJobStore(JobStore, MapStore):
             self.replica,
             now + self.lease_s,
         )
-        async with self.pool.connection() as conn, conn.transaction():
-            if job.idempotency_key is not None:  # an expired holder gives its key up
-                await conn.execute(
-                    "DELETE FROM jobs WHERE idempotency_key = %s AND expires_at <= %s",
-                    (job.idempotency_key, now),
-                )
-            # ON CONFLICT on the key only: an id collision still raises (never drop a job).
-            cur = await conn.execute(
-                f"INSERT INTO jobs ({_COLUMNS.removeprefix('seq, ')}, owner, lease_until) VALUES "
-                "(%s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s) "
-                "ON CONFLICT (idempotency_key) DO NOTHING RETURNING seq",
-                values,
+        insert = (
+            f"INSERT INTO jobs ({_COLUMNS.removeprefix('seq, ')}, owner, lease_until) VALUES "
+            "(%s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s) "
+            "ON CONFLICT (idempotency_key) DO NOTHING RETURNING seq"
+        )  # ON CONFLICT on the key only: an id collision still raises (never drop a job)
+        if job.idempotency_key is None:  # one statement, one round trip (autocommit)
+            async with self.pool.connection() as conn:
+                cur = await conn.execute(insert, values)
+                row = await cur.fetchone()
+            if row is None:  # cannot happen without a key (no conflict target to hit)
+                raise RuntimeError(f"job {job.id} was not stored")
+            job.seq = int(row[0])
+            return job, True
+        # With a key: an expired holder gives it up first, in the same transaction; pipeline
+        # mode sends BEGIN, DELETE and INSERT in one round trip (and COMMIT in a second).
+        async with self.pool.connection() as conn, conn.pipeline(), conn.transaction():
+            await conn.execute(
+                "DELETE FROM jobs WHERE idempotency_key = %s AND expires_at <= %s",
+                (job.idempotency_key, now),
             )
+            cur = await conn.execute(insert, values)
             row = await cur.fetchone()
             if row is not None:
                 job.seq = int(row[0])
@@ -275,13 +283,17 @@ class PostgresJobStore(JobStore, MapStore):
     async def update(self, job: JobRecord) -> bool:
         """Write the job if this replica still owns it (or nobody does); False if it was
         deleted or taken over. A cancel another replica requested is never written back."""
-        async with self.pool.connection() as conn, conn.transaction():
+        note = json.dumps({"id": job.id, "kind": "state", "state": job.state.value})
+        async with self.pool.connection() as conn:
+            # One statement (one round trip, one implicit transaction): the write, fenced by
+            # ownership, and its notification, sent only if the row was written.
             cur = await conn.execute(
-                "UPDATE jobs SET state = %s, started_at = %s, finished_at = %s, "
-                "expires_at = %s, attempts = %s, worker_deaths = %s, restarts = %s, "
-                "cancel_requested = cancel_requested OR %s, progress = %s, result = %s, "
-                "error = %s, lease_until = %s "
-                "WHERE id = %s AND (owner IS NULL OR owner = %s) RETURNING cancel_requested",
+                "WITH written AS (UPDATE jobs SET state = %s, started_at = %s, "
+                "finished_at = %s, expires_at = %s, attempts = %s, worker_deaths = %s, "
+                "restarts = %s, cancel_requested = cancel_requested OR %s, progress = %s, "
+                "result = %s, error = %s, lease_until = %s "
+                "WHERE id = %s AND (owner IS NULL OR owner = %s) RETURNING cancel_requested) "
+                "SELECT cancel_requested, pg_notify(%s, %s) FROM written",
                 (
                     job.state.value,
                     job.started_at,
@@ -297,14 +309,15 @@ class PostgresJobStore(JobStore, MapStore):
                     time.time() + self.lease_s,
                     job.id,
                     self.replica,
+                    CHANNEL,
+                    note,
                 ),
             )
             row = await cur.fetchone()
-            if row is None:
-                return False
-            job.cancel_requested = bool(row[0])
-            await self._notify(conn, {"id": job.id, "kind": "state", "state": job.state.value})
-            return True
+        if row is None:
+            return False
+        job.cancel_requested = bool(row[0])
+        return True
 
     async def _notify(self, conn: Any, payload: dict[str, Any]) -> None:
         await conn.execute("SELECT pg_notify(%s, %s)", (CHANNEL, json.dumps(payload)))
@@ -336,13 +349,14 @@ class PostgresJobStore(JobStore, MapStore):
 
     async def publish_progress(self, job_id: str, progress: dict[str, Any]) -> None:
         """Store a running job's latest progress and announce it (one transaction)."""
-        async with self.pool.connection() as conn, conn.transaction():
-            cur = await conn.execute(
-                "UPDATE jobs SET progress = %s WHERE id = %s AND owner = %s AND state = 'running'",
-                (Jsonb(progress), job_id, self.replica),
+        note = json.dumps({"id": job_id, "kind": "progress", "progress": progress})
+        async with self.pool.connection() as conn:  # one statement: write and notify
+            await conn.execute(
+                "WITH written AS (UPDATE jobs SET progress = %s "
+                "WHERE id = %s AND owner = %s AND state = 'running' RETURNING id) "
+                "SELECT pg_notify(%s, %s) FROM written",
+                (Jsonb(progress), job_id, self.replica, CHANNEL, note),
             )
-            if cur.rowcount == 1:
-                await self._notify(conn, {"id": job_id, "kind": "progress", "progress": progress})
 
     async def listen(self, deliver: Callable[[dict[str, Any]], None]) -> None:
         """Deliver every notification on ``CHANNEL`` until cancelled; reconnects after a
