@@ -15,9 +15,13 @@ solution re-checked by our conflict checker). pymapf runs in its own venv (``.be
 created on first use) in one subprocess per run, killed at the limit + 5 s (its prioritized
 planner has no time limit); its solutions are re-checked by our checker too. Times: ours
 ``planning_time_ms`` (lacam: also the time to its first solution), theirs ``Solution.runtime``.
-lacam runs with its default ``refine_s`` = 1 s of LaCAM* refinement after the first solution;
-pymapf's LaCAM without its anytime mode. Suboptimality = sum of costs / sum of the agents' own
-distances (a lower bound).
+lacam runs with its defaults: refinement while time remains, ending at the limit, at the lower
+bound or after ``patience_s`` (2 s) without a cheaper plan; pymapf's LaCAM without its anytime
+mode (so lacam's time column is its first solution, its cost the refined one). pibt and
+prioritized run with their defaults too (iterated PIBT with 8 runs; prioritized with 8 further
+orders after the first plan), their times include every run. Suboptimality = sum of costs /
+sum of the agents' own distances (a lower bound). The load average (``os.getloadavg``) is
+printed at the start and the end: the machine is shared.
 
 ``--coverage`` runs only lacam on every MAPF map in tests/data with all agents of both
 scenario files (capped at 1000), to compare with the LaCAM* paper's 99 % within 10 s.
@@ -27,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import subprocess
 import sys
@@ -200,9 +205,11 @@ def main() -> None:
     parser.add_argument("--coverage", action="store_true", help="lacam on every MAPF map")
     args = parser.parse_args()
     warm_up()
+    print(f"load average at start: {os.getloadavg()}", file=sys.stderr, flush=True)
     if args.coverage:
         coverage(args.limit)
         return
+    start_load = os.getloadavg()
     python = None if args.no_anchor else ensure_venv()
     solvers = [("ours", s) for s in OURS] + (
         [] if python is None else [("pymapf", s) for s in THEIRS]
@@ -230,6 +237,7 @@ def main() -> None:
                 flush=True,
             )
     report(table, solvers, args.limit)
+    print(f"\nload average at start / end: {start_load} / {os.getloadavg()}")
 
 
 def report(table: list[Instance], solvers: list[tuple[str, str]], limit: float) -> None:

@@ -83,6 +83,12 @@ class LacamParams:
         le=86_400.0,
     )
     swap: bool = param(True, doc="LaCAM2's swap operation in the PIBT configuration generator.")
+    free_first: bool = param(
+        True,
+        doc="pibt's free-cell-first tie-breaking in the configuration generator (cheaper first "
+        "plans); switched off for the rest of the search when no solution is found within "
+        "1000 + 4 x the longest agent distance iterations (very dense instances need pushes).",
+    )
     lns: bool = param(
         True,
         doc="After LaCAM*'s refinement (at most a quarter of the refinement time, or until it "
@@ -183,8 +189,12 @@ def plan(
     best: tuple[tuple[int, int], list[np.ndarray]] | None = None  # true cost, paths
     star_patience = params.patience_s * (STAR_SHARE if params.lns else 1.0)
     out_of_memory = False
+    free_first = params.free_first
+    free_first_until = 1000 + 4 * int(dist[np.arange(n), starts].max(initial=0))
     while open_:
         iterations += 1
+        if free_first and goal is None and iterations > free_first_until:
+            free_first = False  # dense: PIBT needs its pushes (see LacamParams.free_first)
         if iterations % CHECK_EVERY == 0:
             stop = budget.exhausted()
             if stop is not None:
@@ -248,7 +258,7 @@ def plan(
                 node.tree.append((who_child, where_child))
         ok = configure(
             nb, degree, dist, goals, node.config, nxt, work.occ_now, work.occ_next, node.order,
-            who, where, work.cand, params.swap, disappear, work.stack,
+            who, where, work.cand, params.swap, free_first, disappear, work.stack,
         )  # fmt: skip
         if not ok:
             continue

@@ -54,6 +54,11 @@ class PibtParams:
         10_000, doc="Steps after which PIBT gives up (LOCAL_MINIMUM).", ge=1, le=1_000_000
     )
     swap: bool = param(True, doc="LaCAM2's swap operation (agents pass in corridors).")
+    free_first: bool = param(
+        True,
+        doc="Among equally near cells prefer one nobody occupies now to one whose agent must "
+        "be pushed (our extension: fewer detours).",
+    )
     runs: int = param(
         8,
         doc="Iterated PIBT (our extension): after the first solution, PIBT runs again with new "
@@ -144,7 +149,7 @@ def _swap_partner(i, nb, degree, dist, goals, now, nxt, occ_now, cand):  # type:
 
 
 @njit(cache=True)
-def _prepare(i, nb, degree, dist, goals, now, nxt, occ_now, cand, swap):  # type: ignore[no-untyped-def]
+def _prepare(i, nb, degree, dist, goals, now, nxt, occ_now, cand, swap, free_first):  # type: ignore[no-untyped-def]
     """Sort agent i's candidates (neighbours and its own cell) by distance to its goal with a
     random tie-breaker; reversed when a swap partner is found. Returns (count, partner)."""
     v = now[i]
@@ -157,7 +162,7 @@ def _prepare(i, nb, degree, dist, goals, now, nxt, occ_now, cand, swap):  # type
         c = cand[i, k]
         # distance first; among equals an unoccupied cell before one that would push an agent
         # (our extension), then the random tie-breaker
-        pushes = 0.5 if c != v and occ_now[c] >= 0 else 0.0
+        pushes = 0.5 if free_first and c != v and occ_now[c] >= 0 else 0.0
         keys[k] = dist[i, c] + pushes + 0.5 * np.random.random()  # noqa: NPY002 - seeded above
     for k in range(1, k_count):  # insertion sort
         key, c = keys[k], cand[i, k]
@@ -180,14 +185,16 @@ def _prepare(i, nb, degree, dist, goals, now, nxt, occ_now, cand, swap):  # type
 
 
 @njit(cache=True)
-def _pibt(root, nb, degree, dist, goals, now, nxt, occ_now, occ_next, cand, swap, stack):  # type: ignore[no-untyped-def]
+def _pibt(  # type: ignore[no-untyped-def]
+    root, nb, degree, dist, goals, now, nxt, occ_now, occ_next, cand, swap, free_first, stack
+):
     """PIBT's recursive funcPIBT(root) with an explicit stack (numba cannot cache recursion).
     ``stack`` is (N, 4) scratch: agent, next candidate, candidate count, swap partner."""
     depth = 0
     stack[0, 0] = root
     stack[0, 1] = 0
     stack[0, 2], stack[0, 3] = _prepare(
-        root, nb, degree, dist, goals, now, nxt, occ_now, cand, swap
+        root, nb, degree, dist, goals, now, nxt, occ_now, cand, swap, free_first
     )
     depth = 1
     returned = 0  # 0: nothing returned, 1: the child succeeded, 2: the child failed
@@ -219,7 +226,7 @@ def _pibt(root, nb, degree, dist, goals, now, nxt, occ_now, occ_next, cand, swap
                     stack[depth, 0] = j
                     stack[depth, 1] = 0
                     stack[depth, 2], stack[depth, 3] = _prepare(
-                        j, nb, degree, dist, goals, now, nxt, occ_now, cand, swap
+                        j, nb, degree, dist, goals, now, nxt, occ_now, cand, swap, free_first
                     )
                     depth += 1
                     descended = True
@@ -256,6 +263,7 @@ def configure(  # type: ignore[no-untyped-def]
     where,
     cand,
     swap,
+    free_first,
     disappear,
     stack,
 ):
@@ -291,7 +299,19 @@ def configure(  # type: ignore[no-untyped-def]
             i = order[k]
             if nxt[i] == UNDECIDED:
                 if not _pibt(
-                    i, nb, degree, dist, goals, now, nxt, occ_now, occ_next, cand, swap, stack
+                    i,
+                    nb,
+                    degree,
+                    dist,
+                    goals,
+                    now,
+                    nxt,
+                    occ_now,
+                    occ_next,
+                    cand,
+                    swap,
+                    free_first,
+                    stack,
                 ):
                     ok = False
                     break
@@ -314,7 +334,20 @@ def update_priorities(priority, now, goals):  # type: ignore[no-untyped-def]
 
 @njit(cache=True)
 def _run_steps(  # type: ignore[no-untyped-def]
-    nb, degree, dist, goals, configs, t0, steps, priority, occ_now, occ_next, cand, swap, disappear
+    nb,
+    degree,
+    dist,
+    goals,
+    configs,
+    t0,
+    steps,
+    priority,
+    occ_now,
+    occ_next,
+    cand,
+    swap,
+    free_first,
+    disappear,
 ):
     """PIBT from ``configs[t0]`` for up to ``steps`` steps; the last filled row index."""
     n = goals.shape[0]
@@ -334,7 +367,7 @@ def _run_steps(  # type: ignore[no-untyped-def]
         order = np.argsort(-priority)
         configure(
             nb, degree, dist, goals, now, nxt, occ_now, occ_next, order, empty, empty, cand,
-            swap, disappear, stack,
+            swap, free_first, disappear, stack,
         )  # fmt: skip
         configs[t + 1, :] = nxt
         update_priorities(priority, configs[t + 1], goals)
@@ -435,7 +468,7 @@ def _one_run(
             configs = grown
         end = _run_steps(
             graph.neighbours, graph.degree, dist, goals, configs, t, steps, priority,
-            work.occ_now, work.occ_next, work.cand, params.swap, disappear,
+            work.occ_now, work.occ_next, work.cand, params.swap, params.free_first, disappear,
         )  # fmt: skip
         solved = end < t + steps or _all_done(configs[end], goals, disappear)
         t = end

@@ -145,3 +145,15 @@ def test_spacetime_bound_for_a_goal_held_late() -> None:
     )  # fmt: skip
     assert path.shape[0] == 82 and path[-1] == goal and path[0] == 0
     assert 0 < expanded < 2_000, expanded
+
+
+def test_lacam_drops_free_first_ties_on_a_very_dense_instance() -> None:
+    """room-32-32-4 with all 341 agents of its random-1 file (seed 0): with free-cell-first
+    ties for the whole search LaCAM needed 29,380 high-level iterations (19 s); switched off
+    after 1000 + 4 x the longest distance without a solution, it needs 1,918."""
+    p = movingai("room-32-32-4", 341)
+    result = run("lacam", p, {"refine_s": 0.0}, seed=0, budget=Budget(60))
+    assert result.solved, result.message
+    assert result.iterations is not None and result.iterations < 5_000
+    kept = run("lacam", p, {"refine_s": 0.0, "free_first": False}, seed=0, budget=Budget(60))
+    assert kept.solved and kept.iterations is not None and kept.iterations < 5_000
