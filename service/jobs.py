@@ -116,6 +116,7 @@ class _Live:
     task: Any = None  # prepared backend task, built once (at submission or first dispatch)
     subscribers: list[asyncio.Queue[JobEvent]] = field(default_factory=list)
     deleted: bool = False
+    finishing: bool = False  # its final record is being stored (nothing else may write it)
 
 
 def request_digest(request: dict[str, Any]) -> str:
@@ -618,12 +619,18 @@ class JobManager:
         result: dict[str, Any] | None = None,
         error: dict[str, Any] | None = None,
     ) -> None:
-        record = live.record
         now = time.time()
-        record.state = state
-        record.finished_at = now
-        record.expires_at = now + self.job_ttl_s
-        record.result, record.error = result, error
+        # The final record is stored before anyone can read it: GET and SSE go on seeing the
+        # job unfinished until its result is committed (never "succeeded" before it is stored).
+        record = dataclasses.replace(
+            live.record,
+            state=state,
+            finished_at=now,
+            expires_at=now + self.job_ttl_s,
+            result=result,
+            error=error,
+        )
+        live.finishing = True
         if self.metrics is not None:
             self.metrics.jobs_finished.labels(state.value).inc()
             status = "SOLVED" if state is JobState.SUCCEEDED else str((error or {}).get("code"))
@@ -631,7 +638,9 @@ class JobManager:
             self.metrics.observe_plan(
                 record.algorithm, status, planning if isinstance(planning, float) else None
             )
-        await self._save(live)  # stored before it leaves memory: GET never sees a gap
+        if not live.deleted and not await self.store.update(record):
+            live.deleted = True  # deleted underneath us
+        live.record = record  # stored before it leaves memory: GET never sees a gap
         if self._live.get(record.id) is live:
             del self._live[record.id]
         self._publish_state(live)
@@ -677,16 +686,16 @@ class JobManager:
         if live is None:
             return await self.store.request_cancel(job_id)
         record = live.record
-        if record.cancel_requested:
+        if record.cancel_requested or live.finishing:  # too late: its end is being stored
             return record
         record.cancel_requested = True
         if record.state is JobState.QUEUED:
             with contextlib.suppress(ValueError):
                 self._pending.remove(job_id)
             await self._finish(live, JobState.CANCELLED, error=self._cancelled(record.id))
-        else:
-            self._stop(live)
-            await self._save(live)
+            return live.record  # the stored final record
+        self._stop(live)
+        await self._save(live)
         return record
 
     async def delete(self, job_id: str, owner: str | None = None) -> bool:

@@ -24,10 +24,14 @@ as often as they like.
 from __future__ import annotations
 
 import os
+import pickle
 import select
+import socket
+import struct
 import sys
 import threading
 import time
+import traceback
 from collections import OrderedDict
 from dataclasses import dataclass, fields, is_dataclass, replace
 from typing import Any
@@ -287,6 +291,80 @@ def die_with(pid: int) -> None:
                 os._exit(0)
 
     threading.Thread(target=watch, name="die-with-service", daemon=True).start()
+
+
+# -- the pool's wire (service.backends.local): length-prefixed pickles over a socket pair ----
+
+FRAME = struct.Struct("<Q")  # payload length, then the payload (a pickle)
+
+
+def send_frame(sock: socket.socket, message: Any) -> None:
+    """Send one message (blocking); a result that does not pickle becomes an error."""
+    try:
+        payload = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+    except Exception as exc:  # an unpicklable result or exception: say what it was
+        failure = RuntimeError(f"the worker's answer could not be sent: {exc!r}")
+        payload = pickle.dumps(("err", failure, ""), protocol=pickle.HIGHEST_PROTOCOL)
+    sock.sendall(FRAME.pack(len(payload)) + payload)
+
+
+def _recv_exactly(sock: socket.socket, n: int) -> bytes | None:
+    chunks, left = [], n
+    while left:
+        chunk = sock.recv(min(left, 1 << 20))
+        if not chunk:
+            return None  # the service closed its end (or died)
+        chunks.append(chunk)
+        left -= len(chunk)
+    return b"".join(chunks)
+
+
+def recv_frame(sock: socket.socket) -> Any | None:
+    """The next message (blocking); None once the service has closed its end."""
+    head = _recv_exactly(sock, FRAME.size)
+    if head is None:
+        return None
+    (length,) = FRAME.unpack(head)
+    payload = _recv_exactly(sock, length) if length else b""
+    return None if payload is None else pickle.loads(payload)
+
+
+class _SocketProgress:
+    """The progress channel of a pool worker: a ``("progress", task_id, batch)`` frame on the
+    worker's own socket, ahead of the task's answer."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+
+    def put_nowait(self, item: tuple[str, list[Progress]]) -> None:
+        send_frame(self.sock, ("progress", *item))
+
+
+def serve(sock: socket.socket, cancel: Any, warm: bool, pids: Any, service_pid: int | None) -> None:
+    """A pool worker's main loop: initialise (die with the service, warm numba), say
+    ``ready``, then answer one ``(kind, ...)`` message at a time until the service closes the
+    socket. ``("task", task)`` answers ``("ok", result)`` or ``("err", exception, traceback)``
+    after the task's progress frames; ``("call", fn, args)`` runs a picklable function."""
+    initialize(_SocketProgress(sock), cancel, warm, pids, service_pid)
+    send_frame(sock, ("ready", os.getpid()))
+    while True:
+        try:
+            message = recv_frame(sock)
+        except (OSError, EOFError):
+            message = None
+        if message is None:
+            os._exit(0)
+        try:
+            if message[0] == "task":
+                answer: Any = ("ok", execute(message[1]))
+            else:
+                answer = ("ok", message[1](*message[2]))
+        except BaseException as exc:  # the planner's InvalidInput, MapMissing, bugs
+            answer = ("err", exc, traceback.format_exc())
+        try:
+            send_frame(sock, answer)
+        except OSError:
+            os._exit(0)
 
 
 def ping() -> int:

@@ -1,64 +1,71 @@
-"""``LocalBackend``: planning in a ``ProcessPoolExecutor`` on this machine (the default).
+"""``LocalBackend``: planning in worker processes on this machine (the default).
+
+The pool is our own, not ``concurrent.futures``: each worker is a process with one socket pair
+to the service, and the event loop reads every worker's socket itself (``add_reader``). A task
+goes out as one length-prefixed pickle written from the loop, its progress and its answer come
+back on the same socket and are handled in the loop's reader callback: no executor manager
+thread, no queue feeder thread, no progress reader thread, so a plan costs two socket writes
+and two wake-ups of the loop instead of four thread hand-offs under the GIL
+(docs/performance.md has the profiles).
 
 - Context: forkserver (spawn where unavailable); the forkserver preloads ``service.worker`` (which
-  imports only ``planners``), so a rebuilt pool's workers start with numpy/numba imported.
-- Initializer: ``service.worker.initialize`` warms numba; ``start`` waits until every worker
-  has answered a ping, i.e. finished warming up.
-- Progress: one ``multiprocessing.Queue`` per pool generation (a worker killed while writing
-  could leave a queue locked, so a rebuilt pool gets a fresh one); a reader thread dispatches
-  ``(task_id, [Progress, ...])`` batches (every iteration, at most one message per 50 ms per
-  task) to the ``on_progress`` callback, one call per iteration, on the event loop.
-- Cancel flags: a shared byte array (``service.worker``), one slot per submitted task; a slot is
-  freed when the worker is done with its task, never earlier. The array outlives pool rebuilds.
-- A dead worker (``BrokenProcessPool``) fails every in-flight task with ``WorkerLost``; the pool
-  is rebuilt once per breakage, so the next ``run`` works. A worker writes its pid into its
-  task's slot of a shared int array when the task starts; ``WorkerLost.suspect`` is False for
-  a task whose process was only terminated by the pool (SIGTERM) after another one died, so
-  callers can spare the innocent; so are the tasks of a pool broken by the forkserver's death
-  (its workers' status pipes close, the workers live on).
-- Workers end when the service does (``service.worker.die_with``): a SIGKILL of the service
-  leaves no process behind.
+  imports only ``planners``), so a new worker starts with numpy/numba imported.
+- Each worker runs ``service.worker.serve``: ``initialize`` (die with the service, warm numba),
+  a ``ready`` frame, then one message at a time. ``start`` waits for every ``ready``.
+- Dispatch: a task goes to an idle worker; when none is idle it waits here (FIFO), and a task
+  whose caller gives up while waiting never runs.
+- Progress: the worker sends ``(task_id, [Progress, ...])`` batches (every iteration, at most
+  one message per 50 ms per task) on its socket ahead of the answer; the reader passes them to
+  the task's ``on_progress`` callback, one call per iteration, on the event loop.
+- Cancel flags: a shared byte array (``service.worker``), one slot per dispatched task; a slot
+  is freed when the worker has answered, never earlier. A caller that gives up sets the flag;
+  its worker stays busy until the planner notices and answers (the answer is dropped).
+- A dead worker (EOF on its socket) fails its own task with ``WorkerLost`` and is replaced at
+  once; the other workers and their tasks are untouched (``WorkerLost.suspect`` is always True
+  here: the task's own process died). ``rebuilds`` counts replaced workers.
+- Workers end when the service does: EOF on their socket when idle, ``service.worker.die_with``
+  when busy, so a SIGKILL of the service leaves no process behind.
 - A planner that ignores its stop flag past its hard cap (a conversion or graph build that
   never polls the budget) is reaped: ``reap_later`` sets the flag, waits a grace period, then
-  kills the task's process; the pool is rebuilt and the other in-flight tasks fail as innocent.
+  kills the task's process, which is replaced like any dead worker.
 """
 
 from __future__ import annotations
 
 import asyncio
-import concurrent.futures
 import contextlib
 import logging
 import multiprocessing
 import os
-import queue
+import pickle
 import signal
-import threading
+import socket
 import time
+from collections import deque
 from collections.abc import Callable
-from concurrent.futures.process import BrokenProcessPool
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 from planners.problem import Progress
 from service import worker
 from service.backends import with_map_on_miss
-from service.worker import AnyResult, AnyTask, Task
+from service.worker import FRAME, AnyResult, AnyTask, Task
 
 __all__ = ["LocalBackend", "Task", "WorkerLost"]
 
 log = logging.getLogger("service.backends.local")
 
-CANCEL_SLOTS = 4096  # tasks in flight at once (queued in the pool or running)
+CANCEL_SLOTS = 4096  # tasks dispatched at once (at most one per worker, plus leftovers)
 CLOSE_TIMEOUT_S = 15.0  # how long close() waits for running planners to stop
+READ_CHUNK = 1 << 18  # bytes read from a worker's socket per readiness event
 
 
 class WorkerLost(Exception):
-    """The process running the task died (BrokenProcessPool).
+    """The process running the task died.
 
-    ``suspect`` is False when the task's own process was only terminated by the pool after
-    another worker died (the task is innocent), True when its process died first or when that
-    cannot be told (its start was not reported yet).
+    ``suspect`` is False when the task's own process was only collateral damage of another
+    one's death (a backend whose workers die together, e.g. Dask's cancellations), True when
+    its own process died or when that cannot be told.
     """
 
     def __init__(self, message: str, *, suspect: bool = True) -> None:
@@ -66,85 +73,138 @@ class WorkerLost(Exception):
         self.suspect = suspect
 
 
-def forkserver_died() -> bool:
-    """Has multiprocessing's forkserver process ended? Its workers' status pipes close with
-    it, so the pool reads exit code 255 for workers that are still alive and breaks."""
-    from multiprocessing import forkserver
+class RemoteTraceback(Exception):
+    """The worker-side traceback of an exception a task raised (its ``__cause__``)."""
 
-    pid = getattr(getattr(forkserver, "_forkserver", None), "_forkserver_pid", None)
-    if not pid:
-        return False
-    try:  # not os.waitpid: multiprocessing reaps it itself when it starts a new one
-        with open(f"/proc/{pid}/stat") as stat:
-            state = stat.read().rsplit(")", 1)[1].split()[0]
-    except OSError:
-        return True
-    return state in ("Z", "X")
+    def __str__(self) -> str:
+        return str(self.args[0]) if self.args else ""
 
 
-class _Generation:
-    """One pool with its own progress queue and reader thread."""
+@dataclass(eq=False)
+class _Call:
+    """One message in flight to a worker: its task id, slot, listener and the awaiting future."""
 
-    def __init__(
-        self, ctx: Any, workers: int, cancel: Any, pids: Any, warm: bool, number: int
-    ) -> None:
+    task_id: str | None
+    slot: int
+    future: asyncio.Future[Any]
+    on_progress: Callable[[Progress], None] | None = None
+
+
+class _Worker:
+    """One worker process and the service's end of its socket (non-blocking, read by the loop)."""
+
+    def __init__(self, backend: LocalBackend, number: int) -> None:
+        self.backend = backend
         self.number = number
-        self.progress: Any = ctx.Queue()
-        self.pool = concurrent.futures.ProcessPoolExecutor(
-            max_workers=workers,
-            mp_context=ctx,
-            initializer=worker.initialize,
-            initargs=(self.progress, cancel, warm, pids, os.getpid()),
+        ours, theirs = socket.socketpair()
+        self.sock = ours
+        self.process: Any = backend._ctx.Process(
+            target=worker.serve,
+            args=(theirs, backend._cancel, backend.warm, backend._pids, os.getpid()),
+            name=f"planner-worker-{number}",
+            daemon=True,
         )
-        self.stopping = threading.Event()
-        self.exit_codes: dict[int, int | None] | None = None  # taken when the pool broke
-        self.reader: threading.Thread | None = None
+        self.process.start()
+        theirs.close()
+        self.pid: int = int(self.process.pid)
+        ours.setblocking(False)
+        self.ready: asyncio.Future[None] = backend._loop_or_raise().create_future()
+        self.call: _Call | None = None  # the message it is working on
+        self.dead = False
+        self._inbox = bytearray()
+        self._outbox = bytearray()
+        self._want = -1  # length of the frame being read, -1 while its header is incomplete
+        loop = backend._loop_or_raise()
+        loop.add_reader(ours.fileno(), self._readable)
 
-    def start_reader(self, dispatch: Callable[[str, list[Progress]], None]) -> None:
-        def read() -> None:
-            while not self.stopping.is_set():
-                try:
-                    task_id, batch = self.progress.get(timeout=0.2)
-                except queue.Empty:
-                    continue
-                except (EOFError, OSError, ValueError):  # queue closed or torn by a dead worker
+    # -- writing --------------------------------------------------------------------------
+    def send(self, message: Any) -> None:
+        payload = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+        frame = FRAME.pack(len(payload)) + payload
+        if self._outbox:  # still writing an earlier frame: queue behind it
+            self._outbox += frame
+            return
+        try:
+            sent = self.sock.send(frame)
+        except BlockingIOError:
+            sent = 0
+        except OSError:
+            self._lost()
+            return
+        if sent < len(frame):
+            self._outbox += memoryview(frame)[sent:]
+            self.backend._loop_or_raise().add_writer(self.sock.fileno(), self._writable)
+
+    def _writable(self) -> None:
+        try:
+            sent = self.sock.send(self._outbox)
+        except BlockingIOError:
+            return
+        except OSError:
+            self._lost()
+            return
+        del self._outbox[:sent]
+        if not self._outbox:
+            self.backend._loop_or_raise().remove_writer(self.sock.fileno())
+
+    # -- reading --------------------------------------------------------------------------
+    def _readable(self) -> None:
+        try:
+            data = self.sock.recv(max(READ_CHUNK, self._want - len(self._inbox)))
+        except BlockingIOError:
+            return
+        except OSError:
+            data = b""
+        if not data:
+            self._lost()
+            return
+        self._inbox += data
+        while True:
+            if self._want < 0:
+                if len(self._inbox) < FRAME.size:
                     return
-                dispatch(task_id, batch)
+                (self._want,) = FRAME.unpack_from(self._inbox)
+                del self._inbox[: FRAME.size]
+            if len(self._inbox) < self._want:
+                return
+            payload = bytes(self._inbox[: self._want])
+            del self._inbox[: self._want]
+            self._want = -1
+            try:
+                message = pickle.loads(payload)
+            except Exception:
+                log.exception("worker %d sent an unreadable message", self.pid)
+                self.kill()
+                self._lost()
+                return
+            self.backend._received(self, message)
 
-        self.reader = threading.Thread(target=read, name=f"progress-{self.number}", daemon=True)
-        self.reader.start()
-
-    def suspect(self, pid: int | None) -> bool:
-        """Did process ``pid`` die on its own when this pool broke (not terminated by it)?"""
-        if self.exit_codes is None:  # first look, before the rebuild shuts the pool down
-            processes: dict[int, Any] = dict(getattr(self.pool, "_processes", None) or {})
-            self.exit_codes = {p: proc.exitcode for p, proc in processes.items()}
-        if pid is None or pid not in self.exit_codes:
-            return True
-        code = self.exit_codes[pid]
-        if code == 255:  # what the pool reads when the forkserver's status pipe closed
-            for _ in range(50):  # its fds close a moment before it turns into a zombie
-                if forkserver_died():
-                    return False  # the worker lived on: innocent
-                time.sleep(0.01)
-        return code is not None and code != -signal.SIGTERM
-
-    def broken(self) -> bool:
-        return bool(getattr(self.pool, "_broken", False))
-
+    # -- the end ----------------------------------------------------------------------------
     def kill(self) -> None:
-        processes: dict[int, Any] = getattr(self.pool, "_processes", None) or {}
-        for process in list(processes.values()):
-            with contextlib.suppress(Exception):
-                process.kill()
+        with contextlib.suppress(ProcessLookupError, OSError):
+            os.kill(self.pid, signal.SIGKILL)
 
-    def close(self, *, wait: bool) -> None:
-        self.stopping.set()
-        self.pool.shutdown(wait=wait, cancel_futures=True)
-        if self.reader is not None and wait:
-            self.reader.join(timeout=1.0)
-        self.progress.cancel_join_thread()
-        self.progress.close()
+    def detach(self) -> None:
+        """Stop watching the socket and close it (the worker sees EOF and exits)."""
+        loop = self.backend._loop
+        if loop is not None and not loop.is_closed():
+            loop.remove_reader(self.sock.fileno())
+            loop.remove_writer(self.sock.fileno())
+        self.sock.close()
+
+    def _lost(self) -> None:
+        if self.dead:
+            return
+        self.dead = True
+        self.detach()
+        self.backend._worker_died(self)
+
+    def reap(self) -> None:
+        """Collect the finished process (its exit status and handles), without waiting."""
+        with contextlib.suppress(Exception):
+            self.process.join(timeout=0)
+            if self.process.exitcode is not None:
+                self.process.close()
 
 
 class LocalBackend:
@@ -157,106 +217,132 @@ class LocalBackend:
         if start_method == "forkserver":
             self._ctx.set_forkserver_preload(["service.worker"])
         self._cancel: Any = self._ctx.Array("b", CANCEL_SLOTS, lock=False)
-        self._free_slots = list(range(CANCEL_SLOTS - 1, -1, -1))
-        self._slots: dict[str, int] = {}  # task_id → slot of its newest submission
-        self._listeners: dict[str, Callable[[Progress], None]] = {}
         # pid of the worker running each slot's task (written by the worker at task start)
         self._pids: Any = self._ctx.Array("i", CANCEL_SLOTS, lock=False)
-        self._generation: _Generation | None = None
+        self._free_slots = list(range(CANCEL_SLOTS - 1, -1, -1))
+        self._slots: dict[str, int] = {}  # task_id → slot of its newest dispatch
+        self._running: dict[str, _Worker] = {}  # task_id → the worker it was sent to
+        self._pool: list[_Worker] = []
+        self._idle: deque[_Worker] = deque()
+        self._waiting: deque[asyncio.Future[_Worker]] = deque()  # callers waiting for a worker
         self._count = 0
+        self._deaths = 0
         self._loop: asyncio.AbstractEventLoop | None = None
-        self._rebuild_lock = asyncio.Lock()
         self._closed = False
         self._reapers: set[asyncio.Task[bool]] = set()
 
+    def _loop_or_raise(self) -> asyncio.AbstractEventLoop:
+        if self._loop is None:
+            raise RuntimeError("the planning pool is not running")
+        return self._loop
+
     # -- lifecycle ------------------------------------------------------------------------
     async def start(self) -> None:
-        """Create the pool and wait until every worker has warmed up."""
+        """Start the workers and wait until every one has warmed up."""
         self._loop = asyncio.get_running_loop()
         self._closed = False
-        generation = self._new_generation()
-        pings = [generation.pool.submit(worker.ping) for _ in range(self.workers)]
-        await asyncio.gather(*(asyncio.wrap_future(p) for p in pings))
+        for _ in range(self.workers):
+            self._spawn()
+        for _ in range(3):  # a worker that dies while warming up is replaced: wait for that one
+            outcomes = await asyncio.gather(*(w.ready for w in self._pool), return_exceptions=True)
+            if not any(isinstance(o, BaseException) for o in outcomes):
+                return
+        await self.close()
+        raise RuntimeError("planning workers keep dying while they start")
 
     async def close(self) -> None:
-        """Stop running planners at their next budget check, then shut the pool down."""
+        """Stop running planners at their next budget check, wait for their answers, then end
+        the workers (killed if they do not stop within ``CLOSE_TIMEOUT_S``)."""
         self._closed = True
         for reaper in list(self._reapers):
             reaper.cancel()
-        generation, self._generation = self._generation, None
+        for waiter in self._waiting:
+            if not waiter.done():
+                waiter.cancel()
+        self._waiting.clear()
         for slot in self._slots.values():
             self._cancel[slot] = 1
-        if generation is None:
-            return
-        try:
-            await asyncio.wait_for(asyncio.to_thread(generation.close, wait=True), CLOSE_TIMEOUT_S)
-        except TimeoutError:  # a planner that ignores its stop flag: end its process
-            log.warning("planning pool did not stop within %g s; killing it", CLOSE_TIMEOUT_S)
-            generation.kill()
+        deadline = time.monotonic() + CLOSE_TIMEOUT_S
+        while any(w.call is not None and not w.dead for w in self._pool):  # answers to come
+            if time.monotonic() > deadline:
+                log.warning("planning pool did not stop within %g s; killing it", CLOSE_TIMEOUT_S)
+                break
+            await asyncio.sleep(0.01)
+        pool, self._pool = self._pool, []
+        self._idle.clear()
+        for w in pool:
+            if not w.dead:
+                w.dead = True
+                w.detach()
+                if w.call is not None:  # still running past the timeout
+                    w.kill()
+                    self._fail(w, RuntimeError("the planning pool was closed"))
+        deadline = time.monotonic() + 2.0
+        for w in pool:  # the idle ones exit on EOF at once
+            while w.process.is_alive() and time.monotonic() < deadline:
+                await asyncio.sleep(0.01)
+            if w.process.is_alive():
+                w.kill()
+            w.reap()
 
     def healthy(self) -> bool:
-        """The pool exists, is not shutting down and has not lost a worker."""
-        generation = self._generation
-        return generation is not None and not self._closed and not generation.broken()
+        """The pool is running with all its workers alive (a dead one is replaced at once)."""
+        live = sum(1 for w in self._pool if not w.dead)
+        return self._loop is not None and not self._closed and live == self.workers
 
     @property
     def rebuilds(self) -> int:
-        """Times the pool was replaced after a worker died (or was reaped)."""
-        return max(0, self._count - 1)
+        """Workers replaced after one died (or was reaped)."""
+        return self._deaths
 
     @property
     def pids(self) -> list[int]:
-        generation = self._generation
-        if generation is None:
-            return []
-        processes: dict[int, Any] = getattr(generation.pool, "_processes", None) or {}
-        return sorted(processes)
+        return sorted(w.pid for w in self._pool if not w.dead)
 
     # -- planning -------------------------------------------------------------------------
     async def run(
         self, task: AnyTask, *, on_progress: Callable[[Progress], None] | None = None
     ) -> AnyResult:
-        """Plan ``task`` in the pool. Raises the planner's ``InvalidInput`` unchanged and
-        ``WorkerLost`` if the worker died (after rebuilding the pool).
+        """Plan ``task`` in a worker. Raises the planner's ``InvalidInput`` unchanged and
+        ``WorkerLost`` if its worker died (the worker is replaced).
 
         A task on a registered map goes without the map first; a worker that lacks it answers
         ``MapMissing`` and the task goes once more with it (``service.worker``)."""
         return await with_map_on_miss(lambda t: self._run_once(t, on_progress), task)
 
+    async def call(self, fn: Callable[..., Any], *args: Any) -> Any:
+        """Run a picklable function in the next free worker (``ping``; tests)."""
+        w = await self._acquire()
+        return await self._dispatch(w, _Call(None, -1, self._loop_or_raise().create_future()),
+                                    ("call", fn, args))  # fmt: skip
+
     async def _run_once(
         self, task: AnyTask, on_progress: Callable[[Progress], None] | None
     ) -> AnyResult:
-        if self._closed or self._generation is None:
-            raise RuntimeError("the planning pool is not running")
-        generation = self._generation
-        if generation.broken():
-            generation = await self._rebuild(generation)
+        w = await self._acquire()
         slot = self._take_slot(task.task_id)
-        if on_progress is not None:
-            self._listeners[task.task_id] = on_progress
+        future: asyncio.Future[AnyResult] = self._loop_or_raise().create_future()
+        submitted = replace(task, slot=slot, progress=on_progress is not None)
+        self._running[task.task_id] = w
+        call = _Call(task.task_id, slot, future, on_progress)
+        result: AnyResult = await self._dispatch(w, call, ("task", submitted))
+        return result
+
+    async def _dispatch(self, w: _Worker, call: _Call, message: Any) -> Any:
+        w.call = call
         try:
-            submitted = replace(task, slot=slot, progress=on_progress is not None)
-            future = generation.pool.submit(worker.execute, submitted)
-        except (BrokenProcessPool, RuntimeError) as exc:
-            self._release(task.task_id, slot)
-            await self._rebuild(generation)
-            raise WorkerLost(f"the planning pool was broken: {exc}", suspect=False) from exc
-        # One hop back to the loop per task: the done callback frees the slot and settles
-        # ``waiter`` in a single call (asyncio.wrap_future would add a second wake-up).
-        waiter: asyncio.Future[AnyResult] = asyncio.get_running_loop().create_future()
-        future.add_done_callback(lambda _f: self._ended(future, task.task_id, slot, waiter))
-        try:
-            return await waiter
-        except asyncio.CancelledError:
-            future.cancel()  # still queued in the pool: it never runs (as with wrap_future)
-            self._cancel[slot] = 1  # the caller gave up: stop the planner at its next check
+            w.send(message)
+        except Exception:  # a task that does not pickle: the worker never saw it
+            w.call = None
+            self._finished(w, call)
+            self._put_idle(w)
             raise
-        except BrokenProcessPool as exc:
-            suspect = generation.suspect(getattr(future, "worker_pid", 0) or None)
-            await self._rebuild(generation)
-            if suspect:
-                raise WorkerLost("the worker process running this task died") from exc
-            raise WorkerLost("another worker process died", suspect=False) from exc
+        try:
+            return await call.future
+        except asyncio.CancelledError:
+            if call.slot >= 0:
+                self._cancel[call.slot] = 1  # the caller gave up: stop the planner now
+            raise
 
     def cancel(self, task_id: str) -> None:
         """Set the stop flag the task's budget polls (no-op for unknown or finished tasks)."""
@@ -274,53 +360,132 @@ class LocalBackend:
 
     async def reap(self, task_id: str, grace_s: float) -> bool:
         """Stop a task past its hard cap: set its stop flag, give the planner ``grace_s`` to
-        notice, then kill its worker process and rebuild the pool. True if it was killed."""
+        notice, then kill its worker process (replaced at once). True if it was killed."""
         self.cancel(task_id)
         deadline = time.monotonic() + grace_s
-        while task_id in self._slots and time.monotonic() < deadline:
+        while task_id in self._running and time.monotonic() < deadline:
             await asyncio.sleep(0.05)
-        pid = self.pid_of(task_id)
-        generation = self._generation
-        if pid is None or generation is None or pid not in self.pids:
+        w = self._running.get(task_id)
+        if w is None or w.dead:
             return False  # ended (or never started: its stop flag ends it when it does)
         log.warning(
-            "task %s ignored its stop flag for %g s; killing worker %d", task_id, grace_s, pid
+            "task %s ignored its stop flag for %g s; killing worker %d", task_id, grace_s, w.pid
         )
-        with contextlib.suppress(ProcessLookupError):
-            os.kill(pid, signal.SIGKILL)
-        for _ in range(100):  # the pool marks itself broken once it notices (~ms)
-            if generation.broken():
-                break
-            await asyncio.sleep(0.05)
-        if generation.broken() and not self._closed:
-            await self._rebuild(generation)
+        w.kill()
+        end = time.monotonic() + 10.0
+        while not w.dead and time.monotonic() < end:  # EOF on its socket follows the kill
+            await asyncio.sleep(0.01)
         return True
 
-    # -- internals ------------------------------------------------------------------------
-    def _new_generation(self) -> _Generation:
-        self._count += 1
-        generation = _Generation(
-            self._ctx, self.workers, self._cancel, self._pids, self.warm, self._count
-        )
-        generation.start_reader(self._dispatch_threadsafe)
-        self._generation = generation
-        return generation
+    def pid_of(self, task_id: str) -> int | None:
+        """The worker process running ``task_id``, once it was dispatched."""
+        w = self._running.get(task_id)
+        return w.pid if w is not None and not w.dead else None
 
-    async def _rebuild(self, broken: _Generation) -> _Generation:
-        """Replace ``broken`` by a fresh pool, once, however many tasks noticed it."""
-        async with self._rebuild_lock:
-            current = self._generation
-            if current is not broken and current is not None:
-                return current
-            log.warning("planning pool generation %d broke; rebuilding", broken.number)
-            with contextlib.suppress(Exception):
-                await asyncio.to_thread(broken.close, wait=False)
-            if self._closed:
-                raise RuntimeError("the planning pool is closed")
-            generation = self._new_generation()
-            for _ in range(self.workers):  # start and warm the new workers now, not on demand
-                generation.pool.submit(worker.ping)
-            return generation
+    # -- internals ------------------------------------------------------------------------
+    def _spawn(self) -> _Worker:
+        self._count += 1
+        w = _Worker(self, self._count)
+        self._pool.append(w)
+        w.call = _Call(None, -1, w.ready)  # its first frame is "ready"
+        return w
+
+    async def _acquire(self) -> _Worker:
+        if self._closed or self._loop is None:
+            raise RuntimeError("the planning pool is not running")
+        while self._idle:
+            w = self._idle.popleft()
+            if not w.dead:
+                return w
+        waiter: asyncio.Future[_Worker] = self._loop.create_future()
+        self._waiting.append(waiter)
+        try:
+            return await waiter
+        except asyncio.CancelledError:
+            if waiter.done() and not waiter.cancelled():
+                self._put_idle(waiter.result())  # handed over just as we gave up
+            else:
+                with contextlib.suppress(ValueError):
+                    self._waiting.remove(waiter)
+            raise
+
+    def _put_idle(self, w: _Worker) -> None:
+        if w.dead or self._closed:
+            return
+        while self._waiting:
+            waiter = self._waiting.popleft()
+            if not waiter.done():
+                waiter.set_result(w)
+                return
+        self._idle.append(w)
+
+    def _received(self, w: _Worker, message: Any) -> None:
+        """A frame from ``w``: progress of its task, or the answer that frees it."""
+        call = w.call
+        kind = message[0]
+        if kind == "progress":
+            if call is not None and call.on_progress is not None and call.task_id == message[1]:
+                try:
+                    for progress in message[2]:
+                        call.on_progress(progress)
+                except Exception:
+                    log.exception("progress listener of task %s failed", call.task_id)
+            return
+        if call is None:
+            log.error("worker %d answered without a task: %r", w.pid, kind)
+            return
+        w.call = None
+        self._finished(w, call)
+        if not call.future.done():
+            if kind == "ok" or kind == "ready":
+                call.future.set_result(message[1] if kind == "ok" else None)
+            else:
+                exc: BaseException = message[1]
+                if message[2]:
+                    exc.__cause__ = RemoteTraceback(message[2])
+                call.future.set_exception(exc)
+        self._put_idle(w)
+
+    def _finished(self, w: _Worker, call: _Call) -> None:
+        """Free the call's slot (the worker is done with it)."""
+        if call.task_id is not None and self._running.get(call.task_id) is w:
+            del self._running[call.task_id]
+        slot = call.slot
+        if slot >= 0:
+            self._free_slots.append(slot)
+            if call.task_id is not None and self._slots.get(call.task_id) == slot:
+                del self._slots[call.task_id]
+
+    def _fail(self, w: _Worker, exc: BaseException) -> None:
+        call, w.call = w.call, None
+        if call is None:
+            return
+        self._finished(w, call)
+        if not call.future.done():
+            call.future.set_exception(exc)
+
+    def _worker_died(self, w: _Worker) -> None:
+        """EOF from ``w``: fail its task, replace it (unless the pool is closing)."""
+        with contextlib.suppress(ValueError):
+            self._pool.remove(w)
+        with contextlib.suppress(ValueError):
+            self._idle.remove(w)
+        w.reap()
+        if self._closed:
+            self._fail(w, RuntimeError("the planning pool was closed"))
+            return
+        self._deaths += 1
+        log.warning("planning worker %d (pid %d) died; replacing it", w.number, w.pid)
+        starting = w.call is not None and w.call.future is w.ready
+        self._fail(w, WorkerLost("the worker process running this task died"))
+        try:
+            self._spawn()  # idle once it has said ready
+        except Exception:
+            log.exception("could not start a replacement worker")
+            return
+        if starting:  # it died while warming up: nobody awaits its ready
+            with contextlib.suppress(BaseException):
+                w.ready.exception()
 
     def _take_slot(self, task_id: str) -> int:
         slot = self._free_slots.pop() if self._free_slots else -1
@@ -329,55 +494,3 @@ class LocalBackend:
             self._pids[slot] = 0
             self._slots[task_id] = slot
         return slot
-
-    def _release(self, task_id: str, slot: int) -> None:
-        if slot >= 0:
-            self._free_slots.append(slot)
-            if self._slots.get(task_id) == slot:
-                del self._slots[task_id]
-                self._listeners.pop(task_id, None)
-
-    def _ended(
-        self, future: Any, task_id: str, slot: int, waiter: asyncio.Future[AnyResult]
-    ) -> None:
-        """Done callback (pool thread): note the task's worker pid, then hand over to the loop
-        (free the slot, settle ``waiter``)."""
-        future.worker_pid = int(self._pids[slot]) if slot >= 0 else 0
-        loop = waiter.get_loop()
-        if not loop.is_closed():
-            with contextlib.suppress(RuntimeError):  # loop closed meanwhile
-                loop.call_soon_threadsafe(self._settle, future, task_id, slot, waiter)
-
-    def _settle(
-        self, future: Any, task_id: str, slot: int, waiter: asyncio.Future[AnyResult]
-    ) -> None:
-        """On the loop: free the task's slot, then pass its outcome to the awaiting ``run``."""
-        self._release(task_id, slot)
-        if waiter.done():  # the caller gave up (cancelled)
-            return
-        if future.cancelled():
-            waiter.cancel()
-        elif (exc := future.exception()) is not None:
-            waiter.set_exception(exc)
-        else:
-            waiter.set_result(future.result())
-
-    def pid_of(self, task_id: str) -> int | None:
-        """The worker process running ``task_id``, once its task has started."""
-        slot = self._slots.get(task_id)
-        return (int(self._pids[slot]) or None) if slot is not None else None
-
-    def _dispatch(self, task_id: str, batch: list[Progress]) -> None:
-        listener = self._listeners.get(task_id)
-        if listener is not None:
-            try:
-                for progress in batch:
-                    listener(progress)
-            except Exception:
-                log.exception("progress listener of task %s failed", task_id)
-
-    def _dispatch_threadsafe(self, task_id: str, batch: list[Progress]) -> None:
-        loop = self._loop
-        if loop is not None and not loop.is_closed():
-            with contextlib.suppress(RuntimeError):
-                loop.call_soon_threadsafe(self._dispatch, task_id, batch)

@@ -74,10 +74,12 @@ def long_task() -> Task:
 
 
 def test_workers_import_only_planners_and_the_stdlib(loop: Loop, backend: LocalBackend) -> None:
-    generation = backend._generation
-    assert generation is not None
-    for _ in range(2):
-        modules = set(generation.pool.submit(worker.loaded_top_level_modules).result(30))
+    async def both() -> list[list[str]]:  # two at once: one in each worker
+        calls = [backend.call(worker.loaded_top_level_modules) for _ in range(2)]
+        return list(await asyncio.gather(*calls))
+
+    for found in loop.run(both(), timeout=30):
+        modules = set(found)
         assert "planners" in modules
         assert not modules & WEB_STACK, modules & WEB_STACK
 

@@ -20,6 +20,7 @@ import httpx
 import pytest
 
 from planners.registry import REGISTRY
+from service.backends.local import LocalBackend
 from service.jobs import JobManager
 from tests.conftest import new_database
 from tests.service.conftest import LiveServer, make_settings
@@ -466,18 +467,18 @@ def test_a_job_past_its_hard_cap_fails_with_timeout_and_its_worker_is_reaped(
     killed and the pool rebuilt, so the next job runs."""
     jobs = manager(server)
     backend = server.app.state.backend
-    if not hasattr(backend, "_generation"):
-        pytest.skip("the local pool's rebuild; Dask's reaping: test_backend_dask.py")
+    if not isinstance(backend, LocalBackend):
+        pytest.skip("the local pool's worker replacement; Dask's reaping: test_backend_dask.py")
     monkeypatch.setattr(jobs, "hard_cap_grace_s", -1.5)  # cap = 2 s - 1.5 s
     monkeypatch.setattr(backend, "cancel", lambda task_id: None)
-    generation = backend._generation
+    replaced = backend.rebuilds
     job = wait_for(api, submit(api, long_request(2.0))["id"])
     assert job["state"] == "failed" and job["error"]["code"] == "TIMEOUT", job
     assert "hard cap" in job["error"]["detail"]
     deadline = time.monotonic() + 30
-    while backend._generation is generation and time.monotonic() < deadline:
+    while backend.rebuilds == replaced and time.monotonic() < deadline:
         time.sleep(0.05)
-    assert backend._generation is not generation  # the stuck worker was killed, pool rebuilt
+    assert backend.rebuilds == replaced + 1  # the stuck worker was killed and replaced
     monkeypatch.undo()
     after = wait_for(api, submit(api, grid_request("astar"))["id"])
     assert after["state"] == "succeeded"
@@ -549,22 +550,16 @@ def test_a_job_whose_worker_dies_twice_fails_with_worker_lost(
 ) -> None:
     victim = submit(api, long_request(30.0))
     bystander = submit(api, long_request(30.0))  # on the other worker, both times
-    dask = server.app.state.settings.backend == "dask"
     for attempt in (1, 2):
         wait_attempt(api, victim["id"], attempt)
-        wait_attempt(api, bystander["id"], 1 if dask else attempt)
+        wait_attempt(api, bystander["id"], 1)
         kill_worker_of(server, victim["id"])
         assert api.get("/livez").status_code == 200
     done = wait_for(api, victim["id"])
     assert done["state"] == "failed" and done["error"]["code"] == "WORKER_LOST"
     assert done["attempts"] == 2 and done["result"] is None
-    if server.app.state.settings.backend == "dask":
-        # A Dask worker dies alone: the bystander on the other worker never noticed.
-        assert api.get(f"/v1/jobs/{bystander['id']}").json()["attempts"] == 1
-    else:
-        # The bystander's process was only terminated by the broken pool: resubmitted each
-        # time, never counted as a death, so it runs a third time (cancelled here to save time).
-        wait_attempt(api, bystander["id"], 3)
+    # A worker dies alone (the local pool's and Dask's): the bystander never noticed.
+    assert api.get(f"/v1/jobs/{bystander['id']}").json()["attempts"] == 1
     api.post(f"/v1/jobs/{bystander['id']}/cancel")
     assert wait_for(api, bystander["id"])["state"] == "cancelled"
     # The pool works again afterwards.
