@@ -21,8 +21,10 @@ and two wake-ups of the loop instead of four thread hand-offs under the GIL
   is freed when the worker has answered, never earlier. A caller that gives up sets the flag;
   its worker stays busy until the planner notices and answers (the answer is dropped).
 - A dead worker (EOF on its socket) fails its own task with ``WorkerLost`` and is replaced at
-  once; the other workers and their tasks are untouched (``WorkerLost.suspect`` is always True
-  here: the task's own process died). ``rebuilds`` counts replaced workers.
+  once; the other workers and their tasks are untouched. ``WorkerLost.suspect`` is False only
+  when the worker had not started the task yet (it was dead or dying when the task was sent:
+  the worker writes its pid into the task's slot when it starts it). ``rebuilds`` counts
+  replaced workers.
 - Workers end when the service does: EOF on their socket when idle, ``service.worker.die_with``
   when busy, so a SIGKILL of the service leaves no process behind.
 - A planner that ignores its stop flag past its hard cap (a conversion or graph build that
@@ -63,9 +65,8 @@ READ_CHUNK = 1 << 18  # bytes read from a worker's socket per readiness event
 class WorkerLost(Exception):
     """The process running the task died.
 
-    ``suspect`` is False when the task's own process was only collateral damage of another
-    one's death (a backend whose workers die together, e.g. Dask's cancellations), True when
-    its own process died or when that cannot be told.
+    ``suspect`` is False when the task is innocent: its worker died before it started it, or
+    (Dask) it was cancelled on the cluster; True when it may have killed its own process.
     """
 
     def __init__(self, message: str, *, suspect: bool = True) -> None:
@@ -319,14 +320,20 @@ class LocalBackend:
     async def _run_once(
         self, task: AnyTask, on_progress: Callable[[Progress], None] | None
     ) -> AnyResult:
-        w = await self._acquire()
-        slot = self._take_slot(task.task_id)
-        future: asyncio.Future[AnyResult] = self._loop_or_raise().create_future()
-        submitted = replace(task, slot=slot, progress=on_progress is not None)
-        self._running[task.task_id] = w
-        call = _Call(task.task_id, slot, future, on_progress)
-        result: AnyResult = await self._dispatch(w, call, ("task", submitted))
-        return result
+        for attempt in range(3):
+            w = await self._acquire()
+            slot = self._take_slot(task.task_id)
+            future: asyncio.Future[AnyResult] = self._loop_or_raise().create_future()
+            submitted = replace(task, slot=slot, progress=on_progress is not None)
+            self._running[task.task_id] = w
+            call = _Call(task.task_id, slot, future, on_progress)
+            try:
+                result: AnyResult = await self._dispatch(w, call, ("task", submitted))
+                return result
+            except WorkerLost as exc:  # its worker died before starting it: to another one
+                if exc.suspect or attempt == 2:
+                    raise
+        raise AssertionError("unreachable")
 
     async def _dispatch(self, w: _Worker, call: _Call, message: Any) -> Any:
         w.call = call
@@ -476,8 +483,14 @@ class LocalBackend:
             return
         self._deaths += 1
         log.warning("planning worker %d (pid %d) died; replacing it", w.number, w.pid)
-        starting = w.call is not None and w.call.future is w.ready
-        self._fail(w, WorkerLost("the worker process running this task died"))
+        call = w.call
+        starting = call is not None and call.future is w.ready
+        if call is not None and call.slot >= 0 and self._pids[call.slot] == 0:
+            # it died before it started this task (it was dead or dying when the task was
+            # sent): the task is innocent, callers run it again without charging it
+            self._fail(w, WorkerLost("the worker died before it started", suspect=False))
+        else:
+            self._fail(w, WorkerLost("the worker process running this task died"))
         try:
             self._spawn()  # idle once it has said ready
         except Exception:
