@@ -1,15 +1,17 @@
 """Paired ablation of ``aco_hybrid``'s seed-004 mechanisms on generated grids (issue 9).
 
-    python benchmarks/hybrid_ablation.py [--seeds 100-104] [--densities 0.10,0.15,0.20,0.25]
-                                         [--only "field off,angle off"] [--set "b=2;k_r=4"]
+    python benchmarks/hybrid_ablation.py [--seeds 100-109] [--densities 0.10,0.15,0.20,0.25]
+        [--movingai] [--only "field off,angle off"] [--set "b=2.0,k_r=4.0"] [--base "k=v"]
 
 Every configuration runs on the same maps (``random_grid(100, density, seed)`` of
 ``tests/planners/generated.py``) with the same colony seed (= the map seed) as the defaults,
-so each map gives a paired comparison. Per density the table gives the median final length
-over the defaults' (< 1: the configuration is shorter), how many maps it is shorter / longer
-on (ties within 1e-9 m are neither), and the same for the raw walk. The defaults of the
-tests' maps are seeds 0–9; the measurements in docs/algorithms.md use other seeds (100–109),
-so nothing was tuned on the maps the tests check.
+so each map gives a paired comparison (``--movingai`` adds the five Moving AI lines of
+``MOVINGAI_CASES``, colony seeds 0–4). Per group the tables give the median final length over
+the defaults' (< 1: the configuration is shorter) and how many maps it is shorter / longer on
+(ties within 1e-9 m are neither), the same for the raw walk, and the median change in turns.
+``--base`` changes the reference (and every row) from the defaults. The tests' maps are seeds
+0–9; the measurements in docs/algorithms.md use seeds 100–109, so nothing was tuned on the
+maps the tests check.
 """
 
 from __future__ import annotations
@@ -26,17 +28,24 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from planners import runner  # noqa: E402
-from planners.problem import Budget  # noqa: E402
-from tests.planners.generated import random_grid  # noqa: E402
+from planners.problem import Budget, Problem  # noqa: E402
+from tests.planners.generated import MOVINGAI_CASES, movingai_problem, random_grid  # noqa: E402
 
 CONFIGS: dict[str, dict[str, Any]] = {
-    "alpha=0": {"alpha": 0.0},
+    "alpha=0 (no pheromone)": {"alpha": 0.0},
+    "candidates=1": {"candidates": 1},
+    "tau_ratio=0.001": {"tau_ratio": 0.001},
+    "candidates=1, tau_ratio=0.001 (before)": {"candidates": 1, "tau_ratio": 0.001},
     "initial uniform": {"initial_pheromone": "uniform"},
-    "initial seed (printed)": {"initial_pheromone": "seed"},
     "initial corridor": {"initial_pheromone": "corridor"},
-    "angle off": {"angle_power": 0.0},
-    "field off": {"b": 0.0},
-    "PSO term off": {"c1": 0.0, "c2": 0.0},
+    "initial descent": {"initial_pheromone": "descent"},
+    "initial printed, tau_floor=0.02": {"tau_floor": 0.02},
+    "angle off (angle_power=0)": {"angle_power": 0.0},
+    "angle_power=3": {"angle_power": 3.0},
+    "field off (b=0)": {"b": 0.0},
+    "field_norm=unit": {"field_norm": "unit"},
+    "field_norm=unit, k_r=4": {"field_norm": "unit", "k_r": 4.0},
+    "PSO term off (c1=c2=0)": {"c1": 0.0, "c2": 0.0},
     "smooth off": {"smooth": False},
 }
 
@@ -59,12 +68,13 @@ def seeds_of(text: str) -> list[int]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--seeds", default="100-104", help="map seeds, e.g. 100-109")
+    parser.add_argument("--seeds", default="100-109", help="map seeds, e.g. 100-109")
     parser.add_argument("--densities", default="0.10,0.15,0.20,0.25")
     parser.add_argument("--only", default="", help="comma-separated configuration names")
     parser.add_argument(
         "--set", action="append", default=[], help="extra configuration 'k=v,k=v' (repeatable)"
     )
+    parser.add_argument("--movingai", action="store_true", help="add the five Moving AI lines")
     parser.add_argument("--base", default="", help="'k=v,k=v' applied to every row (defaults)")
     args = parser.parse_args()
     seeds = seeds_of(args.seeds)
@@ -77,41 +87,57 @@ def main() -> None:
         configs[extra] = parse_set(extra)
     base = parse_set(args.base)
     runner.warm_up()
-    maps = [(d, s, random_grid(100, d, s)) for d in densities for s in seeds]
+    maps: list[tuple[str, int, Problem]] = [
+        (f"{d:.0%}", s, random_grid(100, d, s)) for d in densities for s in seeds
+    ]
+    if args.movingai:
+        maps += [("Moving AI", i, movingai_problem(*c)[0]) for i, c in enumerate(MOVINGAI_CASES)]
+    groups = list(dict.fromkeys(m[0] for m in maps))
 
-    def measure(params: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, float]:
-        final, raw = [], []
+    def measure(params: dict[str, Any]) -> tuple[dict[str, np.ndarray], float]:
+        out: dict[str, list[float]] = {"final": [], "raw": [], "raw turns": [], "turns": []}
         t0 = time.perf_counter()
         for _, s, problem in maps:
             r = runner.run("aco_hybrid", problem, {**base, **params}, seed=s, budget=Budget(60))
-            final.append(r.length if r.solved else np.inf)
-            raw.append(r.stages[0].length if r.solved else np.inf)
-        return np.array(final), np.array(raw), (time.perf_counter() - t0) / len(maps)
+            ok = r.solved and r.length is not None
+            out["final"].append(r.length if ok else np.inf)
+            out["raw"].append(r.stages[0].length if ok else np.inf)
+            out["raw turns"].append(r.stages[0].turns if ok else np.inf)
+            out["turns"].append(r.stages[-1].turns if ok else np.inf)
+        return {k: np.array(v) for k, v in out.items()}, (time.perf_counter() - t0) / len(maps)
 
-    ref_final, ref_raw, ref_s = measure({})
-    print(f"maps: 100x100, densities {densities}, seeds {args.seeds}; base {base or 'defaults'}")
+    ref, ref_s = measure({})
+    print(f"maps: {', '.join(groups)} (100x100 grids: seeds {args.seeds})")
+    print(f"reference: {base or 'defaults'}")
     print(f"defaults: {ref_s * 1000:.0f} ms per run")
-    header = "| configuration | " + " | ".join(f"{d:.0%}" for d in densities) + " | all |"
-    print("\nfinal length / defaults' (median; maps shorter / longer)\n")
-    print(header)
-    print("|---" * (len(densities) + 2) + "|")
-    rows_raw = []
+    header = "| configuration | " + " | ".join(groups) + " | all |"
+    tables: dict[str, list[str]] = {k: [] for k in ref}
     for name, params in configs.items():
-        final, raw, sec = measure(params)
-        cells, cells_raw = [], []
-        for d in [*densities, None]:
-            sel = np.array([d is None or m[0] == d for m in maps])
-            for values, ref, out in ((final, ref_final, cells), (raw, ref_raw, cells_raw)):
-                ratio = values[sel] / ref[sel]
-                shorter = int(np.sum(values[sel] < ref[sel] - 1e-9))
-                longer = int(np.sum(values[sel] > ref[sel] + 1e-9))
-                out.append(f"{np.median(ratio):.3f} ({shorter}/{longer})")
-        print(f"| {name} | " + " | ".join(cells) + " |", flush=True)
-        rows_raw.append(f"| {name} | " + " | ".join(cells_raw) + f" | {sec * 1000:.0f} ms |")
-    print("\nraw walk / defaults' (median; maps shorter / longer), time per run\n")
-    print(header + " time |")
-    print("|---" * (len(densities) + 3) + "|")
-    print("\n".join(rows_raw))
+        got, sec = measure(params)
+        for key, values in got.items():
+            cells = []
+            for g in [*groups, None]:
+                sel = np.array([g is None or m[0] == g for m in maps])
+                a, b = values[sel], ref[key][sel]
+                less, more = int(np.sum(a < b - 1e-9)), int(np.sum(a > b + 1e-9))
+                if "turns" in key:
+                    cells.append(f"{np.median(a - b):+.1f} ({less}/{more})")
+                else:
+                    cells.append(f"{np.median(a / b):.3f} ({less}/{more})")
+            extra = f" {sec * 1000:.0f} ms |" if key == "final" else ""
+            tables[key].append(f"| {name} | " + " | ".join(cells) + " |" + extra)
+        print(f"{name}: {tables['final'][-1]}", file=sys.stderr, flush=True)
+    titles = {
+        "final": "final length / defaults' (median; maps shorter / longer), time per run",
+        "raw": "raw walk length / defaults' (median; maps shorter / longer)",
+        "raw turns": "turns of the raw walk minus the defaults' (median; maps fewer / more)",
+        "turns": "turns of the final path minus the defaults' (median; maps fewer / more)",
+    }
+    for key, rows in tables.items():
+        print(f"\n{titles[key]}\n")
+        print(header + (" time |" if key == "final" else ""))
+        print("|---" * (len(groups) + 2 + (key == "final")) + "|")
+        print("\n".join(rows))
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
+from numba import njit
 
 from planners import metrics
 from planners.grid import GridEnv, segment_free_uv
@@ -41,6 +42,45 @@ def line_of_sight(env: GridEnv) -> Callable[[np.ndarray, np.ndarray], bool]:
         )
 
     return visible
+
+
+def smooth_grid(env: GridEnv, path: np.ndarray) -> np.ndarray:
+    """``metrics.smooth(path, line_of_sight(env))``, compiled: the same triplet rule on the same
+    line-of-sight kernel, point for point (``tests/planners/test_refine.py`` checks they agree);
+    the colonies smooth up to ``candidates`` walks per iteration, where the Python loop of
+    ``metrics.smooth`` cost ~70 % of a run."""
+    pts = np.asarray(path, dtype=float)
+    if len(pts) <= 2:
+        return pts
+    h = env.shape[0]
+    ox, oy = env.origin
+    u = (pts[:, 0] - ox) / env.resolution
+    v = h - (pts[:, 1] - oy) / env.resolution
+    return np.asarray(pts[_smooth_uv(env.blocked, u, v)])
+
+
+@njit(cache=True)
+def _smooth_uv(blocked: np.ndarray, u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Indices of the points ``metrics.smooth`` keeps (grid coordinates ``u``, ``v``)."""
+    idx = np.arange(u.shape[0])
+    m = idx.shape[0]
+    changed = True
+    while changed and m > 2:
+        changed = False
+        out = np.empty(m, dtype=np.int64)
+        out[0] = idx[0]
+        k = 1
+        for i in range(1, m - 1):
+            a, b = out[k - 1], idx[i + 1]
+            if segment_free_uv(blocked, u[a], v[a], u[b], v[b]):
+                changed = True  # drop idx[i]
+            else:
+                out[k] = idx[i]
+                k += 1
+        out[k] = idx[m - 1]
+        idx = out[: k + 1]
+        m = k + 1
+    return idx
 
 
 def refine_grid_path(

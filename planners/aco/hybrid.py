@@ -18,8 +18,13 @@ printed ``a/(d_ij + d_jN)``, β = 6, is nearly uniform on large maps), ``dead_en
 ``pheromone="edge"`` (τ per directed move; ``"cell"`` is §4's), ``deposit="mmas"`` (MAX–MIN:
 the iteration-best walk's Δτ, every 5th iteration the answer's; a negative Δτ adds nothing);
 the printed Δτ of every ant is ``deposit="paper"`` with ``[τ_min, τ_max]``. Each iteration's
-shortest walk (fewest turns among equals) is smoothed and the shortest smoothed path is the
-answer, so the history measures what is returned. ``refine`` (string pulling,
+``candidates`` (10) shortest distinct walks (fewest turns first among equals) are smoothed, the
+iteration-best deposit goes to the one that smooths shortest and the shortest smoothed path is
+the answer, so the colony learns, and the history measures, what is returned; ``tau_ratio``
+0.01 (``aco``: 0.001). Measured (``benchmarks/hybrid_ablation.py``): pheromone, ``candidates``,
+``tau_ratio``, the PSO term (the positive part of Δτ) and the smoothing change the returned
+length; the initial pheromone (every shape) and the field factor (every scaling tried) do not,
+and the angle factor shortens and straightens the raw walk only. ``refine`` (string pulling,
 ``planners.stages``) is off by default, as the request-level stage is.
 Defaults the seed does not give: τ_min 0.02, τ_max 20, corridor σ 3 cells, angle_power 1
 (chosen on the 20×20 maps of ``shared/benchmarks/seeds``).
@@ -36,7 +41,14 @@ from numba import njit
 from scipy import ndimage
 
 from planners.aco.core import ColonyRules
-from planners.aco.lattice import GridColonyParams, Lattice, detour_heuristic, plan_colony
+from planners.aco.lattice import (
+    GridColonyParams,
+    Lattice,
+    candidates_param,
+    detour_heuristic,
+    plan_colony,
+    tau_ratio_param,
+)
 from planners.params import param
 from planners.problem import Budget, InvalidInput, PlanResult, Problem
 
@@ -135,6 +147,8 @@ class AcoHybridParams(GridColonyParams):
         "distance to the goal (our extension, scale-free); both times A(θ1), raised to β.",
         choices=("detour", "paper"),
     )
+    candidates: int = candidates_param(10)
+    tau_ratio: float = tau_ratio_param(0.01)
     field_norm: str = param(
         "printed",
         doc="Attraction of the field: 'printed' F_att = k_a·(goal − x), which grows with the "

@@ -3,8 +3,9 @@
 Nodes are the free cells in row-major order; neighbour slots follow ``motion_offsets``
 (orthogonal first, then diagonal) and honour the motion model of ALGORITHMS.md §0 (no corner
 cutting unless allowed, and never a squeeze between two blocked cells). Post-processing
-(``finisher``: secondary optimisation ``metrics.smooth``, optional ``refine``) uses the grid's
-own line of sight; the colony loop runs it on each iteration's shortest new walk.
+(``finisher``: secondary optimisation ``metrics.smooth`` as ``stages.smooth_grid``, optional
+``refine``) uses the grid's own line of sight; the colony loop runs it on each iteration's
+``candidates`` shortest new walks.
 """
 
 from __future__ import annotations
@@ -36,7 +37,29 @@ from planners.problem import (
     Stage,
     Status,
 )
-from planners.stages import line_of_sight, refine_grid_path, vertex_cells
+from planners.stages import refine_grid_path, smooth_grid, vertex_cells
+
+
+def candidates_param(default: int) -> int:
+    """The ``candidates`` field (shared doc and bounds; each colony picks its default)."""
+    out: int = param(
+        default,
+        doc="How many of each iteration's shortest distinct walks go through the final stage "
+        "(smoothing, refine); the iteration-best deposit goes to the one whose final stage is "
+        "shortest, so the colony learns what it returns (our extension; 1 = only the shortest "
+        "walk, as in the seeds; measured in docs/algorithms.md).",
+        ge=1,
+        le=50,
+    )
+    return out
+
+
+def tau_ratio_param(default: float) -> float:
+    """The ``tau_ratio`` field (shared doc and bounds; each colony picks its default)."""
+    out: float = param(
+        default, doc="τ_min / τ_max of the MAX-MIN bounds (deposit 'mmas').", gt=0.0, le=1.0
+    )
+    return out
 
 
 @dataclass(frozen=True)
@@ -66,9 +89,7 @@ class GridColonyParams:
         "do not apply).",
         choices=DEPOSITS,
     )
-    tau_ratio: float = param(
-        0.001, doc="τ_min / τ_max of the MAX-MIN bounds (deposit 'mmas').", gt=0.0, le=1.0
-    )
+    tau_ratio: float = tau_ratio_param(0.001)
     restart_after: int = param(
         0,
         doc="Reset the pheromone after this many iterations without a shorter walk (our "
@@ -82,15 +103,7 @@ class GridColonyParams:
         "option; the seeds do not say) or 'backtrack' (step back, the dead end stays tabu).",
         choices=("backtrack", "discard"),
     )
-    candidates: int = param(
-        1,
-        doc="How many of each iteration's shortest distinct walks go through the final stage "
-        "(smoothing, refine); the iteration-best deposit goes to the one whose final stage is "
-        "shortest, so the colony learns what it returns (our extension; 1 = the shortest walk, "
-        "as in the seeds).",
-        ge=1,
-        le=50,
-    )
+    candidates: int = candidates_param(1)
 
 
 def learning(params: GridColonyParams) -> Learning:
@@ -222,14 +235,13 @@ def finisher(
     String pulling costs 10–100× a smoothing pass, so with ``refine`` it runs only on a walk
     whose stage before it is the shortest so far; any other walk is not a candidate (length
     ``inf``). The answer is therefore always refined, and the history measures it."""
-    visible = line_of_sight(lat.env)
     best_before = [np.inf]
 
     def finish(walk: np.ndarray) -> tuple[float, list[Stage]]:
         path = lat.env.cell_centers(lat.cells[walk])
         stages = [Stage("walk", path)]
         if smooth:
-            path = metrics.smooth(path, visible)
+            path = smooth_grid(lat.env, path)  # metrics.smooth, compiled
             stages.append(Stage("smooth", path))
         if refine:
             before = metrics.length(path)

@@ -8,6 +8,9 @@ Figures measured for docs/algorithms.md come from ``python benchmarks/scoreboard
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 
@@ -82,10 +85,9 @@ def test_targets_over_ten_seeds(density: float) -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize("name", ["aco", "aco_hybrid"])
 def test_pheromone_beats_alpha_zero_and_the_colony_improves(name: str) -> None:
-    """``aco``: pheromone wins on >= 80 % of the maps (measured: +3 % vs +41 % over the grid
-    optimum at 10 %). ``aco_hybrid`` (final, smoothed length): where the heuristic and the
-    smoothing leave work (20 and 25 %) the median with pheromone is shorter; at 10–15 % both
-    sit at the smoothing's floor (measured medians within 0.3 %, docs/algorithms.md)."""
+    """Pheromone wins on >= 80 % of the 40 maps and the median with it is shorter at every
+    density (``aco``: measured +3 % vs +41 % over the grid optimum at 10 %; ``aco_hybrid``,
+    final smoothed length: 38 of 40 on the tuning maps 100–109, docs/algorithms.md)."""
     wins, total, improving = 0, 0, 0
     medians: dict[float, tuple[float, float]] = {}
     for density in DENSITIES:
@@ -102,10 +104,74 @@ def test_pheromone_beats_alpha_zero_and_the_colony_improves(name: str) -> None:
             improving += np.nanmean(walks[-10:]) < np.nanmean(walks[:10])
         medians[density] = (float(np.median(on_lengths)), float(np.median(off_lengths)))
     assert improving >= 0.8 * total
-    if name == "aco":
-        assert wins >= 0.8 * total
-    else:
-        assert all(medians[d][0] < medians[d][1] for d in (0.20, 0.25)), medians
+    assert wins >= 0.8 * total, (wins, total)
+    assert all(on < off for on, off in medians.values()), medians
+
+
+# -- aco_hybrid: which mechanism changes what (docs/algorithms.md, ablation table) ------------
+
+
+@functools.cache
+def hybrid_run(density: float, seed: int, changes: tuple[tuple[str, object], ...]) -> PlanResult:
+    problem = random_grid(100, density, seed)
+    return runner.run("aco_hybrid", problem, dict(changes), seed=seed, budget=Budget(SYNC_LIMIT_S))
+
+
+def paired(changes: dict, seeds: range, measure: Callable[[PlanResult], float]) -> list[int]:
+    """Per map of ``DENSITIES`` × ``seeds``: +1 where ``changes`` make ``measure`` larger than
+    under the defaults, −1 where smaller, 0 on a tie."""
+    out = []
+    for density in DENSITIES:
+        for s in seeds:
+            ref = measure(hybrid_run(density, s, ()))
+            got = measure(hybrid_run(density, s, tuple(sorted(changes.items()))))
+            out.append(int(np.sign(round(got - ref, 9))))
+    return out
+
+
+def final_length(r: PlanResult) -> float:
+    assert r.solved and r.length is not None
+    return r.length
+
+
+def walk_length(r: PlanResult) -> float:
+    assert r.solved
+    return r.stages[0].length
+
+
+def walk_turns(r: PlanResult) -> float:
+    assert r.solved
+    return r.stages[0].turns
+
+
+def test_hybrid_candidates_make_the_returned_path_shorter() -> None:
+    """Default run, 8 maps: smoothing 10 walks per iteration and depositing on the shortest
+    smoothed one (the default) returns a shorter path than the seed's single shortest walk
+    (tuning maps 100–109: 38 of 40 shorter, docs/algorithms.md)."""
+    signs = paired({"candidates": 1}, range(2), final_length)
+    assert signs.count(1) >= 6, signs
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("changes", "measure", "least"),
+    [
+        ({"candidates": 1}, final_length, 0.75),  # the learning signal: what is returned
+        ({"tau_ratio": 0.001}, final_length, 0.65),  # MAX-MIN floor 10× lower: less exploration
+        ({"angle_power": 0.0}, walk_length, 0.65),  # angle factor off: longer raw walks
+        ({"angle_power": 0.0}, walk_turns, 0.65),  # … with more turns (the seed's aim)
+        ({"c1": 0.0, "c2": 0.0}, final_length, 0.75),  # PSO term off: deposit <= 0, no learning
+        ({"smooth": False}, final_length, 1.0),
+    ],
+)
+def test_hybrid_mechanism_changes_the_result_in_the_claimed_direction(
+    changes: dict, measure: Callable[[PlanResult], float], least: float
+) -> None:
+    """Switching the mechanism off makes ``measure`` larger on at least ``least`` of the 40
+    maps (and smaller on fewer maps than that); thresholds set on the tuning maps 100–109."""
+    signs = paired(changes, range(10), measure)
+    assert signs.count(1) >= least * len(signs), signs
+    assert signs.count(1) > 2 * signs.count(-1), signs
 
 
 def test_stored_optima_cover_every_generated_map_and_match_a_sample() -> None:

@@ -16,7 +16,8 @@ import pytest
 from planners import metrics, runner
 from planners.grid import GridEnv
 from planners.problem import Problem, Status
-from planners.stages import lattice_snap, line_of_sight
+from planners.stages import lattice_snap, line_of_sight, smooth_grid
+from tests.planners.generated import random_grid
 
 # Cell (1, 1) blocked: world square x, y in [1, 2] of a 3×3 map.
 ONE_BLOCK = GridEnv.from_rows(["...", ".#.", "..."])
@@ -152,3 +153,19 @@ def test_stop_ends_the_sweeps_early_with_a_valid_path() -> None:
     assert BAR.path_free(early)
     smoothed = metrics.length(metrics.smooth(walk, visible_of(BAR)))
     assert metrics.length(full) <= metrics.length(early) < smoothed
+
+
+def test_compiled_grid_smoothing_equals_metrics_smooth_on_random_walks() -> None:
+    """``stages.smooth_grid`` is ``metrics.smooth`` under the grid's line of sight, point for
+    point: the colony walks of 12 generated maps (three per density), raw and smoothed."""
+    compared = 0
+    for density in (0.10, 0.15, 0.20, 0.25):
+        for s in range(3):
+            problem = random_grid(40, density, s)
+            params = {"ants": 4, "iterations": 3, "smooth": False, "alpha": 0.0}
+            walk = runner.run("aco_hybrid", problem, params, seed=s).path
+            visible = line_of_sight(problem.env)
+            expected = metrics.smooth(walk, visible)
+            np.testing.assert_array_equal(smooth_grid(problem.env, walk), expected)
+            compared += len(walk) > len(expected)
+    assert compared >= 10  # the smoothing did remove points on most of the walks
