@@ -2,8 +2,11 @@
 and Moving AI maps), and every paper option still runs as printed.
 
 Default run: 5 seeds per density on 100×100 random grids (10–25 % obstacles). ``slow``: the
-full 10 seeds, pheromone against ``alpha = 0``, the first and last iterations, Moving AI maps.
-Figures measured for docs/algorithms.md come from ``python benchmarks/scoreboard.py``.
+full 10 seeds, pheromone against ``alpha = 0``, the first and last iterations, Moving AI maps,
+and for ``aco_hybrid`` each mechanism claimed to matter against the same run without it (paired,
+the 40 maps of seeds 0–9). Figures measured for docs/algorithms.md come from
+``python benchmarks/scoreboard.py`` and ``python benchmarks/hybrid_ablation.py`` (map seeds
+100–109, where the defaults and the thresholds here were chosen).
 """
 
 from __future__ import annotations
