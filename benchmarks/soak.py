@@ -82,8 +82,7 @@ def free_port() -> int:
         return int(sock.getsockname()[1])
 
 
-def tree_rss_mib(pid: int) -> float:
-    """RSS of ``pid`` and all its descendants, MiB."""
+def _children() -> dict[int, list[int]]:
     children: dict[int, list[int]] = {}
     for entry in Path("/proc").iterdir():
         if entry.name.isdigit():
@@ -92,6 +91,32 @@ def tree_rss_mib(pid: int) -> float:
             except (OSError, ValueError, IndexError):
                 continue
             children.setdefault(ppid, []).append(int(entry.name))
+    return children
+
+
+def cpu_seconds(pid: int) -> tuple[float, float]:
+    """(CPU seconds of ``pid`` itself, of all its descendants), user + system."""
+    tick = os.sysconf("SC_CLK_TCK")
+
+    def own(p: int) -> float:
+        try:
+            fields = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            return 0.0
+        return (int(fields[11]) + int(fields[12])) / tick
+
+    children = _children()
+    below, todo = 0.0, list(children.get(pid, []))
+    while todo:
+        current = todo.pop()
+        todo.extend(children.get(current, []))
+        below += own(current)
+    return own(pid), below
+
+
+def tree_rss_mib(pid: int) -> float:
+    """RSS of ``pid`` and all its descendants, MiB."""
+    children = _children()
     total, todo = 0, [pid]
     while todo:
         current = todo.pop()
@@ -365,17 +390,36 @@ async def closed_loop(mix: Mix, clients: int, seconds: float, seed: int) -> tupl
     return stats.operations / (time.monotonic() - started), stats
 
 
-async def ramp(mix: Mix, step_s: float, max_clients: int) -> tuple[float, int, list[str]]:
-    """(capacity in operations/s, clients at the best step, report lines)."""
+async def ramp(mix: Mix, step_s: float, max_clients: int, pid: int) -> tuple[float, int, list[str]]:
+    """(capacity in operations/s, clients at the best step, report lines). Per step also the
+    CPU per operation and the share of a core of the API process, of its workers (all its
+    descendants) and of this client: a flat CPU per operation with small shares means the
+    machine, not the service, set the step's throughput."""
     await closed_loop(mix, 4, min(5.0, step_s), seed=0)  # warm-up: caches, connections
-    lines = [f"{'clients':>7s} {'ops/s':>8s} {'p50 ms':>8s} {'p99 ms':>8s} {'errors':>6s}"]
+    lines = [
+        f"{'clients':>7s} {'ops/s':>8s} {'p50 ms':>8s} {'p99 ms':>8s} {'errors':>6s}   "
+        "CPU ms/op (share of a core): API, workers, client; load average"
+    ]
+    print(lines[0], flush=True)
     best, best_clients, flat = 0.0, 1, 0
     clients = 1
     while clients <= max_clients:
+        api0, workers0 = cpu_seconds(pid)
+        client0, started = time.process_time(), time.monotonic()
         rate, stats = await closed_loop(mix, clients, step_s, seed=clients)
+        api1, workers1 = cpu_seconds(pid)
+        client1, elapsed = time.process_time(), time.monotonic() - started
         every = [v for values in stats.latency.values() for v in values]
         p50, p99, _ = quantiles(every)
-        lines.append(f"{clients:7d} {rate:8.1f} {p50:8.1f} {p99:8.1f} {stats.error_count:6d}")
+        n = max(1, stats.operations)
+        cpu = ", ".join(
+            f"{1000 * used / n:.2f} ({used / elapsed:.0%})"
+            for used in (api1 - api0, workers1 - workers0, client1 - client0)
+        )
+        lines.append(
+            f"{clients:7d} {rate:8.1f} {p50:8.1f} {p99:8.1f} {stats.error_count:6d}   "
+            f"{cpu}; {os.getloadavg()[0]:.1f}"
+        )
         print(lines[-1], flush=True)
         if rate > best * 1.05:
             flat = 0
@@ -565,7 +609,7 @@ async def run(args: Any, port: int, pid: int) -> dict[str, Any]:
     mix = Mix(pool, events, port)
     try:
         print(f"capacity: closed-loop ramp, {args.step_seconds:g} s per step", flush=True)
-        capacity, best_clients, lines = await ramp(mix, args.step_seconds, args.max_clients)
+        capacity, best_clients, lines = await ramp(mix, args.step_seconds, args.max_clients, pid)
         rate = capacity * args.load
         print(
             f"capacity {capacity:.1f} ops/s (best at {best_clients} clients); holding "
