@@ -1,9 +1,10 @@
 """Paired ablation of ``aco_hybrid``'s seed-004 mechanisms on generated grids (issue 9).
 
     python benchmarks/hybrid_ablation.py [--seeds 100-109] [--densities 0.10,0.15,0.20,0.25]
-        [--movingai] [--only "field off,angle off"] [--set "b=2.0,k_r=4.0"] [--base "k=v"]
+        [--size 100] [--movingai] [--only "field off,angle off"] [--set "b=2.0,k_r=4.0"]
+        [--base "k=v"]
 
-Every configuration runs on the same maps (``random_grid(100, density, seed)`` of
+Every configuration runs on the same maps (``random_grid(size, density, seed)`` of
 ``tests/planners/generated.py``) with the same colony seed (= the map seed) as the defaults,
 so each map gives a paired comparison (``--movingai`` adds the five Moving AI lines of
 ``MOVINGAI_CASES``, colony seeds 0–4). Per group the tables give the median final length over
@@ -74,6 +75,7 @@ def main() -> None:
     parser.add_argument(
         "--set", action="append", default=[], help="extra configuration 'k=v,k=v' (repeatable)"
     )
+    parser.add_argument("--size", type=int, default=100, help="side of the random grids")
     parser.add_argument("--movingai", action="store_true", help="add the five Moving AI lines")
     parser.add_argument("--base", default="", help="'k=v,k=v' applied to every row (defaults)")
     args = parser.parse_args()
@@ -88,7 +90,7 @@ def main() -> None:
     base = parse_set(args.base)
     runner.warm_up()
     maps: list[tuple[str, int, Problem]] = [
-        (f"{d:.0%}", s, random_grid(100, d, s)) for d in densities for s in seeds
+        (f"{d:.0%}", s, random_grid(args.size, d, s)) for d in densities for s in seeds
     ]
     if args.movingai:
         maps += [("Moving AI", i, movingai_problem(*c)[0]) for i, c in enumerate(MOVINGAI_CASES)]
@@ -107,7 +109,7 @@ def main() -> None:
         return {k: np.array(v) for k, v in out.items()}, (time.perf_counter() - t0) / len(maps)
 
     ref, ref_s = measure({})
-    print(f"maps: {', '.join(groups)} (100x100 grids: seeds {args.seeds})")
+    print(f"maps: {', '.join(groups)} ({args.size}x{args.size} grids: seeds {args.seeds})")
     print(f"reference: {base or 'defaults'}")
     print(f"defaults: {ref_s * 1000:.0f} ms per run")
     header = "| configuration | " + " | ".join(groups) + " | all |"
