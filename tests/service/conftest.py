@@ -52,10 +52,14 @@ class LiveServer:
 
     def __enter__(self) -> httpx.Client:
         self.thread.start()
-        deadline = time.monotonic() + 120
+        # A cold numba cache compiles every kernel in the workers' initializer: on a loaded
+        # 2-core machine that has taken over 120 s.
+        deadline = time.monotonic() + 300
         while not self.server.started:
-            if not self.thread.is_alive() or time.monotonic() > deadline:
-                raise RuntimeError("the app did not start")
+            if not self.thread.is_alive():
+                raise RuntimeError("the app did not start: its startup failed (see the log)")
+            if time.monotonic() > deadline:
+                raise RuntimeError("the app did not start within 300 s")
             time.sleep(0.05)
         self.client = httpx.Client(base_url=f"http://127.0.0.1:{self.port}", timeout=60)
         return self.client

@@ -202,9 +202,13 @@ def test_sse_stream_has_one_progress_event_per_iteration_then_the_result(
     job = submit(api, body)
     events = sse_events(api, job["id"])
     kinds = [k for k, _ in events]
-    assert kinds[0] == "state"
-    assert kinds[-1] == "result" and kinds[-2] == "state"
-    assert events[-2][1]["state"] == "succeeded"
+    assert kinds[0] == "state" and kinds[-1] == "result"
+    # the last state before the result is terminal: right before it for a client that watched
+    # the job run; first, before the stored history, for one that subscribed after it ended
+    last_state = max(i for i, k in enumerate(kinds) if k == "state")
+    assert events[last_state][1]["state"] == "succeeded"
+    assert all(k == "progress" for k in kinds[last_state + 1 : -1])
+    assert last_state == len(kinds) - 2 or last_state == 0
     progress = [data for k, data in events if k == "progress"]
     assert [p["iteration"] for p in progress] == list(range(1, iterations + 1))
     assert all(p["elapsed_ms"] >= 0 for p in progress)
