@@ -10,6 +10,10 @@ Same contract as ``LocalBackend`` (the job manager and ``POST /v1/plan`` cannot 
   workers that join or restart later.
 - Progress: workers ``log_event`` batches on one topic; the client's topic handler runs on the
   event loop and calls each task's listener once per iteration.
+- Results: a worker pushes a result of up to 64 KiB (pickled) on a second topic and the task
+  returns None, so a task costs no gather round trip (client → scheduler → worker and back);
+  a larger result is gathered as usual. The client waits for whichever comes first: the
+  pushed result, or the future's end (a failure, or a result too large to push).
 - Cancel: a ``distributed.Event`` per submission (polled by the worker's budget).
 - Hard cap: ``reap`` sets the event, waits the grace period, then restarts the worker still
   processing the task (``Client.restart_workers``); the task fails as lost.
@@ -28,6 +32,7 @@ import asyncio
 import contextlib
 import logging
 import os
+import pickle
 import time
 import uuid
 from collections.abc import Callable
@@ -37,12 +42,19 @@ from typing import Any, cast
 import dask
 from distributed import Client, Event, LocalCluster
 from distributed.client import FutureCancelledError
+from distributed.client import _wait as settled  # what distributed.wait awaits, our client's
 from distributed.scheduler import KilledWorker
 
 from planners.problem import PlanResult, Progress
 from service.backends import with_map_on_miss
 from service.backends.dask_streams import StreamIntervals, shorten
-from service.backends.dask_worker import PROGRESS_TOPIC, WarmUp, cancel_event_name, execute
+from service.backends.dask_worker import (
+    PROGRESS_TOPIC,
+    RESULT_TOPIC,
+    WarmUp,
+    cancel_event_name,
+    execute,
+)
 from service.backends.local import WorkerLost
 from service.worker import Task
 
@@ -52,6 +64,9 @@ DASK_CONFIG = {
     "distributed.scheduler.allowed-failures": 0,  # a task that kills its worker fails at once
     "distributed.worker.daemon": False,  # workers' own processes (none here) may fork
     "distributed.admin.tick.limit": "30s",  # a long numba call does not warn every 3 s
+    # the scheduler keeps this many events per topic (and streams as many recent batches):
+    # pushed results are up to 64 KiB each (dask_worker.PUSH_MAX_BYTES)
+    "distributed.admin.low-level-log-length": 64,
 }
 
 
@@ -64,6 +79,7 @@ class DaskBackend:
         self._client: Any = None  # Client
         self._keys: dict[str, str] = {}  # task_id → key of its newest submission
         self._listeners: dict[str, Callable[[Progress], None]] = {}
+        self._pushed: dict[str, asyncio.Future[bytes]] = {}  # key → its pushed result
         self._pids: dict[str, int] = {}  # task_id → worker process running it (reported)
         self._workers: dict[str, int] = {}  # worker address → pid (refreshed every second)
         self._watch: asyncio.Task[None] | None = None
@@ -106,6 +122,7 @@ class DaskBackend:
         await self._client.register_plugin(WarmUp(self.warm))
         await self._client.wait_for_workers(1 if self.scheduler else self.workers)
         self._client.subscribe_topic(PROGRESS_TOPIC, self._on_event)
+        self._client.subscribe_topic(RESULT_TOPIC, self._on_result)
         await self._refresh_workers()
         self._watch = asyncio.get_running_loop().create_task(self._watch_workers())
 
@@ -121,8 +138,9 @@ class DaskBackend:
             for key in list(self._keys.values()):
                 with contextlib.suppress(Exception):
                     await Event(cancel_event_name(key), client=client).set()
-            with contextlib.suppress(Exception):
-                client.unsubscribe_topic(PROGRESS_TOPIC)
+            for topic in (PROGRESS_TOPIC, RESULT_TOPIC):
+                with contextlib.suppress(Exception):
+                    client.unsubscribe_topic(topic)
             await client.close()
         cluster, self._cluster = self._cluster, None
         if cluster is not None:
@@ -153,9 +171,19 @@ class DaskBackend:
         if on_progress is not None:
             self._listeners[task.task_id] = on_progress
         submitted = replace(task, progress=on_progress is not None)
-        future = client.submit(execute, submitted, key, key=key, pure=False, retries=0)
+        pushed: asyncio.Future[bytes] = asyncio.get_running_loop().create_future()
+        self._pushed[key] = pushed
+        future = client.submit(execute, submitted, key, True, key=key, pure=False, retries=0)
+        done = asyncio.ensure_future(settled(future))
         try:
-            result: PlanResult = await future
+            # The pushed result (on the worker's stream, ahead of the task's end) or, for a
+            # failure or a result too large to push, the future's end.
+            await asyncio.wait({pushed, done}, return_when=asyncio.FIRST_COMPLETED)
+            if pushed.done():
+                return cast(PlanResult, pickle.loads(pushed.result()))
+            result: PlanResult | None = await future  # raises the task's exception
+            if result is None:  # pushed, but the event did not arrive (cannot happen)
+                raise WorkerLost("the task's result was lost on the cluster", suspect=False)
             return result
         except KilledWorker as exc:
             raise WorkerLost("the Dask worker running this task died") from exc
@@ -165,6 +193,10 @@ class DaskBackend:
             asyncio.ensure_future(self._abandon(client, key, future))
             raise
         finally:
+            done.cancel()
+            if done.done() and not done.cancelled():
+                done.exception()  # retrieved (a cancelled future raises FuturesCancelledError)
+            self._pushed.pop(key, None)
             if self._keys.get(task.task_id) == key:
                 del self._keys[task.task_id]
                 self._listeners.pop(task.task_id, None)
@@ -246,6 +278,12 @@ class DaskBackend:
                 await self._refresh_workers()
             except Exception:  # the scheduler is away: not healthy until it answers again
                 self._workers = {}
+
+    def _on_result(self, event: tuple[float, dict[str, Any]]) -> None:
+        _, message = event
+        waiter = self._pushed.get(str(message.get("key")))
+        if waiter is not None and not waiter.done():
+            waiter.set_result(message["result"])
 
     def _on_event(self, event: tuple[float, dict[str, Any]]) -> None:
         _, message = event

@@ -5,6 +5,9 @@ Imported by the workers (tasks refer to ``execute`` by module path), so it impor
 
 - Cancel: a ``distributed.Event`` named after the task's key; the budget's stop check asks the
   scheduler at most every ``CANCEL_POLL_S`` (one RPC), so a cancel lands within that time.
+- Result: pickled and sent to the client with ``Worker.log_event`` on ``RESULT_TOPIC`` (the
+  task then returns None), so the client needs no gather round trip (client → scheduler →
+  worker and back) per task; a result larger than ``PUSH_MAX_BYTES`` is returned as usual.
 - Progress: batches of ``Progress`` field tuples sent with
   ``Worker.log_event`` on the task's topic's shared channel, at most one per
   ``PROGRESS_INTERVAL_S``; the client subscribes to the topic (``Client.subscribe_topic``).
@@ -15,6 +18,7 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import os
+import pickle
 import time
 from typing import Any
 
@@ -27,7 +31,11 @@ from service.backends.dask_streams import shorten
 from service.worker import PROGRESS_INTERVAL_S, AnyResult, AnyTask, plan_task
 
 PROGRESS_TOPIC = "planner-progress"
+RESULT_TOPIC = "planner-result"
 CANCEL_POLL_S = 0.1
+# Results up to this size travel on the worker's stream; the scheduler keeps the last
+# ``distributed.admin.low-level-log-length`` events of a topic (set low in DASK_CONFIG).
+PUSH_MAX_BYTES = 64 * 1024
 
 
 def cancel_event_name(key: str) -> str:
@@ -49,8 +57,10 @@ class WarmUp(WorkerPlugin):
             await asyncio.to_thread(warm_up)
 
 
-def execute(task: AnyTask, key: str) -> AnyResult:
-    """Plan ``task`` under its budget on this worker (the Dask twin of ``service.worker``)."""
+def execute(task: AnyTask, key: str, push: bool = False) -> AnyResult | None:
+    """Plan ``task`` under its budget on this worker (the Dask twin of ``service.worker``).
+    With ``push``, a result of at most ``PUSH_MAX_BYTES`` pickled is sent on ``RESULT_TOPIC``
+    (after the last progress batch, before the task ends) and None is returned."""
     worker = get_worker()
     event = Event(cancel_event_name(key), client=worker.client)
     checked = [time.monotonic(), False]  # last poll time, last answer (first poll after 100 ms:
@@ -84,9 +94,15 @@ def execute(task: AnyTask, key: str) -> AnyResult:
     if task.progress:  # who runs it, at once (crash triage and tests find the process)
         worker.log_event(PROGRESS_TOPIC, {"task": task.task_id, "key": key, "pid": os.getpid()})
     try:
-        return plan_task(task, budget)
+        result = plan_task(task, budget)
     finally:
         flush()
+    if push:
+        data = pickle.dumps(result, protocol=pickle.HIGHEST_PROTOCOL)
+        if len(data) <= PUSH_MAX_BYTES:
+            worker.log_event(RESULT_TOPIC, {"key": key, "result": data})
+            return None
+    return result
 
 
 def dask_setup(worker: Any) -> None:
