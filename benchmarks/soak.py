@@ -440,9 +440,23 @@ class Soak:
     stats: Stats
     rss: list[tuple[float, float]]
     load: list[tuple[float, float]]
+    queue: list[tuple[float, float, float]]
     dropped: int
     http_requests: int
     lost_jobs: int
+
+
+async def queue_sample(mix: Mix, at: float, into: list[tuple[float, float, float]]) -> None:
+    """The service's queue depth (plans and jobs waiting for a pool slot) and its queued jobs,
+    from /metrics."""
+    try:
+        status, body = await mix.pool.call(request_bytes(mix.port, "GET", "/metrics"))
+    except OSError:
+        return
+    depth = re.search(rb"^planner_queue_depth ([0-9.e+]+)$", body, re.M)
+    queued = re.search(rb'^planner_jobs\{state="queued"\} ([0-9.e+]+)$', body, re.M)
+    if status == 200 and depth is not None:
+        into.append((at, float(depth.group(1)), float(queued.group(1)) if queued else 0.0))
 
 
 async def hold(mix: Mix, rate: float, minutes: float, pid: int, sample_s: float) -> Soak:
@@ -450,6 +464,7 @@ async def hold(mix: Mix, rate: float, minutes: float, pid: int, sample_s: float)
     stats = Stats()
     rss: list[tuple[float, float]] = []
     load: list[tuple[float, float]] = []
+    queue: list[tuple[float, float, float]] = []  # (t, plans and jobs waiting, queued jobs)
     rng = random.Random(12)
     tasks: set[asyncio.Task[None]] = set()
     dropped = 0
@@ -469,6 +484,9 @@ async def hold(mix: Mix, rate: float, minutes: float, pid: int, sample_s: float)
             rss.append((sampled_at, sampling.result()))
             load.append((sampled_at, os.getloadavg()[0]))
             sampling = None
+            tasks_queue = asyncio.create_task(queue_sample(mix, sampled_at, queue))
+            tasks.add(tasks_queue)
+            tasks_queue.add_done_callback(tasks.discard)
         while next_arrival <= now:
             if len(tasks) >= MAX_PENDING:
                 dropped += 1
@@ -488,7 +506,7 @@ async def hold(mix: Mix, rate: float, minutes: float, pid: int, sample_s: float)
         status, body = await mix.pool.call(request_bytes(mix.port, "GET", f"/v1/jobs/{job_id}"))
         if status != 200 or SUCCEEDED not in body:
             lost += 1
-    return Soak(rate, elapsed, stats, rss, load, dropped, http_requests, lost)
+    return Soak(rate, elapsed, stats, rss, load, queue, dropped, http_requests, lost)
 
 
 def report(
@@ -520,6 +538,9 @@ def report(
     rss = soak.rss
     print(f"RSS of the service tree (MiB), every {args.sample_seconds:g} s:")
     print("  " + ", ".join(f"{t / 60:.1f}m {m:.0f}" for t, m in rss))
+    if soak.queue:
+        print("queue depth (plans and jobs waiting for a pool slot / of them queued jobs):")
+        print("  " + ", ".join(f"{t / 60:.1f}m {d:.0f}/{j:.0f}" for t, d, j in soak.queue))
     warm = [m for t, m in rss if t >= 60] or [m for _, m in rss]
     growth = rss[-1][1] - warm[0]
     loads = [v for _, v in soak.load] or [os.getloadavg()[0]]
@@ -570,6 +591,7 @@ def report(
         "latency": kinds,
         "rss_mib": rss,
         "loadavg": soak.load,
+        "queue": soak.queue,
         "summary": summary,
         "ok": status == "OK",
     }
