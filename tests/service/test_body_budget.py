@@ -142,13 +142,13 @@ def test_large_bodies_wait_then_get_503_while_small_ones_pass(live: LiveServer) 
         r = api.post("/v1/maps", content=inflating, headers={**headers, "content-encoding": "gzip"})
         assert r.status_code == 503 and r.json()["code"] == "OVERLOADED", r.text
         assert metric(api, "planner_body_budget_refused_total") >= 2
-        # small bodies never wait, gzip ones included
-        started = time.monotonic()
+        # small bodies never wait, gzip ones included (one that waited would get the 503:
+        # the budget stays held all along)
         assert api.post("/v1/plan", json=grid_request("astar")).status_code == 200
         small = gzip.compress(json.dumps(grid_request("astar")).encode())
         r = api.post("/v1/plan", content=small, headers={**headers, "content-encoding": "gzip"})
         assert r.status_code == 200, r.text
-        assert time.monotonic() - started < 0.8
+        assert metric(api, "planner_body_budget_held_bytes") == 2 * MIB  # still held
     finally:
         holder.close()
     # the stalled client went away: its share is free again, large bodies are read
