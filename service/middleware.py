@@ -10,10 +10,11 @@ The body budget (``BodyBudget``, ``PLANNER_BODY_BUDGET_BYTES``) bounds the memor
 bodies cost together: a body over ``SMALL_BODY`` reserves its size before it is read (its
 ``Content-Length``; a chunked or gzip body as it grows, a MiB at a time) and holds it until its
 response is sent – buffering, the pre-count, parsing and the plan. Each large body costs a few
-times its size at its peak (buffer, join, parse), so six 14 MiB bodies at once cost ~300 MiB of
-RSS without a budget. Bodies that do not fit wait in arrival order before their bytes are read
-(uvicorn stops reading a socket after 64 KiB), for ``PLANNER_BODY_WAIT_S`` at most, then get
-``503 OVERLOADED`` with ``Retry-After``. Small bodies never wait.
+times its size at its peak (buffer, pre-count, parse): six 15.8 MiB bodies at once cost ~200 MiB
+of RSS without a budget (``benchmarks/oversize.py``). Bodies that do not fit wait in arrival
+order before their bytes are read (uvicorn stops reading a socket after 64 KiB), for
+``PLANNER_BODY_WAIT_S`` at most, then get ``503 OVERLOADED`` with ``Retry-After``. Small
+bodies never wait.
 """
 
 from __future__ import annotations

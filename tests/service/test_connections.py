@@ -195,9 +195,9 @@ def test_over_limit_polygon_bodies_are_refused_in_bounded_memory(service: Servic
     LIMIT_EXCEEDED from the streaming pre-count (no parse tree), the API process's peak RSS
     grows by less than 160 MiB, and /livez keeps answering (under 2 s on a loaded 2-core
     machine).
-    Measured on the development machine (load ~8 on 2 cores): +58 MiB with this budget; +208 to
-    +230 MiB without a budget (``PLANNER_BODY_BUDGET_BYTES=0``), +297 MiB before bodies were
-    buffered in one growing buffer; 1.35 GiB before the pre-count."""
+    ``python benchmarks/oversize.py`` (load 3 on 2 cores): +53 MiB with this budget, +203 MiB
+    without one (``PLANNER_BODY_BUDGET_BYTES=0``); +297 MiB before bodies were buffered in one
+    growing buffer; 1.35 GiB before the pre-count."""
     ring = [[i % 997 + 0.5, i % 991 + 0.5] for i in range(1_200_000)]
     body = json.dumps(
         {
