@@ -149,8 +149,9 @@ class JobManager:
         self.max_queue = max_queue
         self.job_ttl_s = job_ttl_s
         self._free = workers
+        self._spare = workers  # extra slots for synchronous plans (``slot``)
         self._pending: deque[str] = deque()  # queued job ids, FIFO
-        self._sync_waiters: deque[asyncio.Future[None]] = deque()
+        self._sync_waiters: deque[asyncio.Future[bool]] = deque()  # True: a spare slot
         self._admitting = 0  # submissions admitted, being stored
         self._live: dict[str, _Live] = {}
         self._tasks: set[asyncio.Task[None]] = set()
@@ -224,8 +225,9 @@ class JobManager:
     # -- admission ------------------------------------------------------------------------
 
     def waiting(self) -> int:
-        """Jobs and ``/v1/plan`` calls waiting for a pool slot."""
-        return len(self._pending) + len(self._sync_waiters) + self._admitting
+        """Jobs and ``/v1/plan`` calls waiting for a pool slot (or on a spare one)."""
+        spares_held = self.workers - self._spare
+        return len(self._pending) + len(self._sync_waiters) + self._admitting + spares_held
 
     def retry_after_s(self) -> int:
         """Seconds until a slot is likely free: the queue drained at the mean run time."""
@@ -327,18 +329,30 @@ class JobManager:
 
     @contextlib.asynccontextmanager
     async def slot(self) -> AsyncIterator[None]:
-        """Hold one pool slot for a synchronous plan (ahead of queued jobs, same limits)."""
+        """Hold one pool slot for a synchronous plan (ahead of queued jobs, same limits).
+
+        Besides the ``workers`` slots, synchronous plans may take one of ``workers`` spare
+        slots: such a plan waits in the backend (pickled, FIFO) for the next worker that
+        answers, which gets it in the same callback, so no worker idles while the event loop
+        is busy elsewhere (the bare pool's call queue does the same). Jobs never take spares,
+        so a job still shows ``queued`` until a worker slot is its own."""
+        spare = False
         if self._free > 0:
             self._free -= 1
+        elif self._spare > 0 and not self._sync_waiters:
+            self._admit()  # it waits (in the backend): the queue limit holds as for the others
+            self._spare -= 1
+            spare = True
         else:
             self._admit()
-            waiter: asyncio.Future[None] = asyncio.get_running_loop().create_future()
+            waiter: asyncio.Future[bool] = asyncio.get_running_loop().create_future()
             self._sync_waiters.append(waiter)
             try:
-                await waiter
+                spare = await waiter
             except asyncio.CancelledError:
                 if waiter.done() and not waiter.cancelled():
-                    self._release()  # the slot was handed over just as we gave up
+                    # the slot was handed over just as we gave up
+                    self._give_back(spare=waiter.result())
                 else:
                     with contextlib.suppress(ValueError):
                         self._sync_waiters.remove(waiter)
@@ -346,6 +360,13 @@ class JobManager:
         try:
             yield
         finally:
+            self._give_back(spare=spare)
+
+    def _give_back(self, *, spare: bool) -> None:
+        if spare:
+            self._spare += 1
+            self._pump()
+        else:
             self._release()
 
     # -- scheduling -----------------------------------------------------------------------
@@ -355,13 +376,17 @@ class JobManager:
         self._pump()
 
     def _pump(self) -> None:
-        while self._free > 0 and not self._closing:
-            if self._sync_waiters:
-                waiter = self._sync_waiters.popleft()
-                if not waiter.done():
-                    self._free -= 1
-                    waiter.set_result(None)
+        while self._sync_waiters and (self._free > 0 or self._spare > 0) and not self._closing:
+            waiter = self._sync_waiters.popleft()
+            if waiter.done():
                 continue
+            if self._free > 0:  # a worker slot first, else a spare (the result says which)
+                self._free -= 1
+                waiter.set_result(False)
+            else:
+                self._spare -= 1
+                waiter.set_result(True)
+        while self._free > 0 and not self._closing:
             if not self._pending:
                 return
             live = self._live.get(self._pending.popleft())

@@ -200,7 +200,9 @@ async def run_now(app_state: Any, task: AnyTask) -> AnyResult:
         async with asyncio.timeout(hard_cap):  # unlike wait_for, no extra task per request
             return await run_in_slot()
     except TimeoutError:
-        if not started:  # overload, not the client's fault: it never reached a worker
+        dispatched = getattr(backend, "dispatched", None)  # a spare slot waits in the backend
+        if not started or (dispatched is not None and not dispatched(task.task_id)):
+            # overload, not the client's fault: it never reached a worker
             retry = jobs.retry_after_s() if jobs is not None else 1
             raise ProblemError(
                 503,

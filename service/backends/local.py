@@ -89,6 +89,7 @@ class _Call:
     slot: int
     future: asyncio.Future[Any]
     on_progress: Callable[[Progress], None] | None = None
+    frame: bytes = b""  # the pickled message, until it is sent
 
 
 class _Worker:
@@ -119,9 +120,9 @@ class _Worker:
         loop.add_reader(ours.fileno(), self._readable)
 
     # -- writing --------------------------------------------------------------------------
-    def send(self, message: Any) -> None:
-        payload = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
-        frame = FRAME.pack(len(payload)) + payload
+    def send(self, frame: bytes) -> None:
+        """Write one frame (``FRAME`` header and pickle); what the socket does not take now is
+        written when it becomes writable."""
         if self._outbox:  # still writing an earlier frame: queue behind it
             self._outbox += frame
             return
@@ -225,7 +226,7 @@ class LocalBackend:
         self._running: dict[str, _Worker] = {}  # task_id → the worker it was sent to
         self._pool: list[_Worker] = []
         self._idle: deque[_Worker] = deque()
-        self._waiting: deque[asyncio.Future[_Worker]] = deque()  # callers waiting for a worker
+        self._waiting: deque[_Call] = deque()  # messages waiting for a free worker, FIFO
         self._count = 0
         self._deaths = 0
         self._loop: asyncio.AbstractEventLoop | None = None
@@ -257,9 +258,10 @@ class LocalBackend:
         self._closed = True
         for reaper in list(self._reapers):
             reaper.cancel()
-        for waiter in self._waiting:
-            if not waiter.done():
-                waiter.cancel()
+        for call in self._waiting:
+            self._finished(None, call)
+            if not call.future.done():
+                call.future.set_exception(RuntimeError("the planning pool was closed"))
         self._waiting.clear()
         for slot in self._slots.values():
             self._cancel[slot] = 1
@@ -313,43 +315,65 @@ class LocalBackend:
 
     async def call(self, fn: Callable[..., Any], *args: Any) -> Any:
         """Run a picklable function in the next free worker (``ping``; tests)."""
-        w = await self._acquire()
-        return await self._dispatch(w, _Call(None, -1, self._loop_or_raise().create_future()),
-                                    ("call", fn, args))  # fmt: skip
+        call = _Call(None, -1, self._loop_or_raise().create_future())
+        return await self._submit(call, ("call", fn, args))
 
     async def _run_once(
         self, task: AnyTask, on_progress: Callable[[Progress], None] | None
     ) -> AnyResult:
         for attempt in range(3):
-            w = await self._acquire()
             slot = self._take_slot(task.task_id)
             future: asyncio.Future[AnyResult] = self._loop_or_raise().create_future()
             submitted = replace(task, slot=slot, progress=on_progress is not None)
-            self._running[task.task_id] = w
             call = _Call(task.task_id, slot, future, on_progress)
             try:
-                result: AnyResult = await self._dispatch(w, call, ("task", submitted))
+                result: AnyResult = await self._submit(call, ("task", submitted))
                 return result
             except WorkerLost as exc:  # its worker died before starting it: to another one
                 if exc.suspect or attempt == 2:
                     raise
         raise AssertionError("unreachable")
 
-    async def _dispatch(self, w: _Worker, call: _Call, message: Any) -> Any:
-        w.call = call
+    async def _submit(self, call: _Call, message: Any) -> Any:
+        """Send ``message`` to an idle worker now, or queue it (already pickled) for the next
+        worker that answers: that worker gets it in the same callback that reads its answer,
+        with no hop through the event loop's queue in between."""
+        if self._closed or self._loop is None:
+            self._finished(None, call)
+            raise RuntimeError("the planning pool is not running")
         try:
-            w.send(message)
-        except Exception:  # a task that does not pickle: the worker never saw it
-            w.call = None
-            self._finished(w, call)
-            self._put_idle(w)
+            payload = pickle.dumps(message, protocol=pickle.HIGHEST_PROTOCOL)
+        except Exception:  # a task that does not pickle: no worker ever sees it
+            self._finished(None, call)
             raise
+        call.frame = FRAME.pack(len(payload)) + payload
+        while self._idle:
+            w = self._idle.popleft()
+            if not w.dead:
+                self._dispatch(w, call)
+                break
+        else:
+            self._waiting.append(call)
         try:
             return await call.future
         except asyncio.CancelledError:
-            if call.slot >= 0:
+            if call in self._waiting:  # never sent: it never runs
+                self._waiting.remove(call)
+                self._finished(None, call)
+            elif call.slot >= 0:
                 self._cancel[call.slot] = 1  # the caller gave up: stop the planner now
             raise
+
+    def _dispatch(self, w: _Worker, call: _Call) -> None:
+        w.call = call
+        if call.task_id is not None:
+            self._running[call.task_id] = w
+        frame, call.frame = call.frame, b""
+        w.send(frame)
+
+    def dispatched(self, task_id: str) -> bool:
+        """Has ``task_id`` been sent to a worker (False while it waits for a free one)?"""
+        return task_id in self._running
 
     def cancel(self, task_id: str) -> None:
         """Set the stop flag the task's budget polls (no-op for unknown or finished tasks)."""
@@ -397,33 +421,16 @@ class LocalBackend:
         w.call = _Call(None, -1, w.ready)  # its first frame is "ready"
         return w
 
-    async def _acquire(self) -> _Worker:
-        if self._closed or self._loop is None:
-            raise RuntimeError("the planning pool is not running")
-        while self._idle:
-            w = self._idle.popleft()
-            if not w.dead:
-                return w
-        waiter: asyncio.Future[_Worker] = self._loop.create_future()
-        self._waiting.append(waiter)
-        try:
-            return await waiter
-        except asyncio.CancelledError:
-            if waiter.done() and not waiter.cancelled():
-                self._put_idle(waiter.result())  # handed over just as we gave up
-            else:
-                with contextlib.suppress(ValueError):
-                    self._waiting.remove(waiter)
-            raise
-
     def _put_idle(self, w: _Worker) -> None:
+        """``w`` is free: give it the next queued message, else keep it idle."""
         if w.dead or self._closed:
             return
         while self._waiting:
-            waiter = self._waiting.popleft()
-            if not waiter.done():
-                waiter.set_result(w)
+            call = self._waiting.popleft()
+            if not call.future.done():
+                self._dispatch(w, call)
                 return
+            self._finished(None, call)
         self._idle.append(w)
 
     def _received(self, w: _Worker, message: Any) -> None:
@@ -453,9 +460,9 @@ class LocalBackend:
                 call.future.set_exception(exc)
         self._put_idle(w)
 
-    def _finished(self, w: _Worker, call: _Call) -> None:
-        """Free the call's slot (the worker is done with it)."""
-        if call.task_id is not None and self._running.get(call.task_id) is w:
+    def _finished(self, w: _Worker | None, call: _Call) -> None:
+        """Free the call's slot (its worker is done with it, or it was never sent)."""
+        if w is not None and call.task_id is not None and self._running.get(call.task_id) is w:
             del self._running[call.task_id]
         slot = call.slot
         if slot >= 0:

@@ -80,7 +80,9 @@ def test_a_plan_that_never_got_a_worker_is_503_overloaded(live: LiveServer) -> N
     api = live.client
     running = [api.post("/v1/jobs", json=long_request(20.0)).json() for _ in range(2)]
     try:
-        assert wait_until(lambda: jobs_of(live)._free == 0, 10)
+        backend = live.app.state.backend
+        # both workers busy (a synchronous plan may take a spare slot and wait in the backend)
+        assert wait_until(lambda: all(backend.dispatched(j["id"]) for j in running), 10)
         started = time.monotonic()
         r = api.post("/v1/plan", json=grid_request("astar", time_limit_s=0.5))
         elapsed = time.monotonic() - started
@@ -97,13 +99,14 @@ def test_a_plan_whose_client_hangs_up_is_cancelled_and_frees_its_slot(live: Live
     api = live.client
     jobs = jobs_of(live)
     assert wait_until(lambda: jobs._free == 2 and jobs.waiting() == 0, 10)
-    # two plans take both workers, four more wait for a slot; then every client hangs up
+    # two plans take both workers, two wait in the backend on spare slots, two more wait for
+    # a slot; then every client hangs up
     socks = [raw_post(live.port, "/v1/plan", long_request(20.0)) for _ in range(6)]
-    assert wait_until(lambda: jobs._free == 0 and jobs.waiting() == 4, 10)
+    assert wait_until(lambda: jobs._free == jobs._spare == 0 and jobs.waiting() == 4, 10)
     hung_up = time.monotonic()
     for sock in socks:
         sock.close()
-    assert wait_until(lambda: jobs._free == 2 and jobs.waiting() == 0, 3.0)
+    assert wait_until(lambda: jobs._free == jobs._spare == 2 and jobs.waiting() == 0, 3.0)
     freed = time.monotonic() - hung_up
     r = api.post("/v1/plan", json=grid_request("astar"))
     assert r.status_code == 200, r.text
