@@ -527,7 +527,11 @@ def kill_worker_of(server: LiveServer, job_id: str) -> int:
     while (pid := backend.pid_of(job_id)) is None:
         assert time.monotonic() < deadline
         time.sleep(0.02)
-    assert pid in backend.pids
+    # a pool process, never anything else; Dask learns a replacement worker's pid from the
+    # scheduler a moment after that worker has already taken the task
+    while pid not in backend.pids:
+        assert time.monotonic() < deadline, (pid, backend.pids)
+        time.sleep(0.02)
     os.kill(pid, signal.SIGKILL)
     return int(pid)
 
