@@ -37,8 +37,11 @@ split between the replicas; SQLite cannot be shared, so it has no 2-replica comb
 the same tiny A* task (3 x 3 grid, ~0.25 ms of planning) through ``LocalBackend.run`` and
 ``DaskBackend.run`` (two workers each, in this process), interleaved in slices; overhead = Dask's
 median latency minus the local pool's, one task at a time, and the same for the wall time per
-task with 8 tasks in flight (saturation). Targets: Dask per-task overhead <= 3 ms; PostgreSQL job
-throughput >= SQLite's (same backend); 2 replicas vs 1 reported.
+task with 8 tasks in flight (saturation); the same cluster also runs slices with
+``distributed``'s own stream intervals put back (before/after of ``dask_streams``), and a tiny
+plan and job go one at a time through every deployment (``tiny/*``, one client). Targets: Dask
+per-task overhead <= 3 ms; PostgreSQL job throughput >= SQLite's (same backend); 2 replicas vs
+1 reported.
 
 Run: ``.venv/bin/python benchmarks/load.py`` (``--seconds 30 --clients 8 --workers 2``);
 scale-out: ``.venv/bin/python benchmarks/load.py --backend local,dask --store sqlite,postgres
@@ -665,15 +668,37 @@ async def saturated_ms(backend: Any, n: int, in_flight: int, offset: int) -> flo
     return 1000 * (time.perf_counter() - t0) / n
 
 
+async def set_stream_intervals(dask: Any, intervals: tuple[float, float, float, float]) -> None:
+    """The ``BatchedSend`` intervals of a ``DaskBackend`` on an in-process cluster: client →
+    scheduler, scheduler → workers, scheduler → clients, workers → scheduler (seconds)."""
+    client, scheduler = dask.client, dask._cluster.scheduler
+    client.scheduler_comm.interval = intervals[0]
+    for stream in scheduler.stream_comms.values():
+        stream.interval = intervals[1]
+    for stream in scheduler.client_comms.values():
+        stream.interval = intervals[2]
+
+    def on_worker(dask_worker: Any, interval: float = intervals[3]) -> None:
+        dask_worker.batched_stream.interval = interval
+
+    await client.run(on_worker)
+
+
 async def dask_overhead(total: int, workers: int, slices: int = 6) -> tuple[float, float]:
-    """Print the per-task latencies of ``LocalBackend`` and ``DaskBackend`` (interleaved);
-    returns Dask's overhead over the local pool (one at a time, saturated), in ms."""
+    """Print the per-task latencies of ``LocalBackend`` and ``DaskBackend`` (interleaved), the
+    latter also with ``distributed``'s own stream intervals (10 / 5 / 2 / 2 ms, what the backend
+    shortens to 0.5 ms: before/after in one run); returns Dask's overhead over the local pool
+    (one at a time, saturated), in ms."""
     from service.backends.dask import DaskBackend
+    from service.backends.dask_streams import STREAM_INTERVAL_S
     from service.backends.local import LocalBackend
 
     local, dask = LocalBackend(workers), DaskBackend(workers)
     await local.start()
     await dask.start()
+    ours = (STREAM_INTERVAL_S,) * 4
+    theirs = (0.010, 0.005, 0.002, 0.002)
+    variants = {"local": (local, None), "dask": (dask, ours), "dask-10/5/2/2ms": (dask, theirs)}
     try:
         inproc = []
         for _ in range(200):
@@ -682,12 +707,15 @@ async def dask_overhead(total: int, workers: int, slices: int = 6) -> tuple[floa
             inproc.append(1000 * (time.perf_counter() - t0))
         await one_at_a_time_ms(dask, 20, 900_000)  # the workers' first tasks
         await one_at_a_time_ms(local, 20, 900_000)
-        one: dict[str, list[float]] = {"local": [], "dask": []}
-        sat: dict[str, list[float]] = {"local": [], "dask": []}
+        one: dict[str, list[float]] = {name: [] for name in variants}
+        sat: dict[str, list[float]] = {name: [] for name in variants}
         for k in range(slices):
-            for name, backend in (("local", local), ("dask", dask)):
-                one[name] += await one_at_a_time_ms(backend, total // slices, 10_000 * k)
-                sat[name].append(await saturated_ms(backend, total // slices, 8, 10_000 * k))
+            for name, (backend, intervals) in variants.items():
+                if intervals is not None:
+                    await set_stream_intervals(backend, intervals)
+                    await one_at_a_time_ms(backend, 2, 20_000 * k + 9000)  # settled
+                one[name] += await one_at_a_time_ms(backend, total // slices, 20_000 * k)
+                sat[name].append(await saturated_ms(backend, total // slices, 8, 20_000 * k))
     finally:
         await dask.close()
         await local.close()
@@ -699,14 +727,17 @@ async def dask_overhead(total: int, workers: int, slices: int = 6) -> tuple[floa
     med = {name: statistics.median(xs) for name, xs in one.items()}
     for name, xs in one.items():
         p99 = sorted(xs)[int(0.99 * len(xs)) - 1]
-        print(f"  one at a time  {name:<6} median {med[name]:.3f} ms  p99 {p99:.3f} ms")
+        print(f"  one at a time  {name:<20} median {med[name]:.3f} ms  p99 {p99:.3f} ms")
     wall = {name: statistics.median(xs) for name, xs in sat.items()}
     for name in sat:
-        print(f"  8 in flight    {name:<6} wall per task {wall[name]:.3f} ms")
+        print(f"  8 in flight    {name:<20} wall per task {wall[name]:.3f} ms")
     latency, saturated = med["dask"] - med["local"], wall["dask"] - wall["local"]
     print(
         f"  overhead (Dask - local): one at a time {latency:.2f} ms, at saturation "
-        f"{saturated:.2f} ms wall per task ({workers * saturated:.2f} ms of worker time)"
+        f"{saturated:.2f} ms wall per task ({workers * saturated:.2f} ms of worker time); "
+        f"with distributed's intervals (10/5/2/2 ms): "
+        f"{med['dask-10/5/2/2ms'] - med['local']:.2f} ms, "
+        f"{wall['dask-10/5/2/2ms'] - wall['local']:.2f} ms"
     )
     return latency, saturated
 

@@ -1,4 +1,7 @@
-"""LocalBackend: the real process pool – imports, results, errors, progress, cancel, crashes."""
+"""The backend contract on both backends – LocalBackend (the real process pool) and DaskBackend
+(a real in-process LocalCluster, 2 worker processes): results, errors, progress, cancel, a dead
+worker. Then the local pool's own cases: imports, the hard cap, close, reaping, retries (Dask's
+own cases: ``test_backend_dask.py``)."""
 
 from __future__ import annotations
 
@@ -59,6 +62,21 @@ def backend(loop: Loop) -> Iterator[LocalBackend]:
     loop.run(be.close())
 
 
+@pytest.fixture(scope="module", params=["local", "dask"])
+def any_backend(request: pytest.FixtureRequest, loop: Loop) -> Iterator[Any]:
+    """Each backend in turn, started once for the module, with 2 worker processes."""
+    if request.param == "local":
+        yield request.getfixturevalue("backend")
+        return
+    pytest.importorskip("distributed")
+    from service.backends.dask import DaskBackend
+
+    be = DaskBackend(2, warm=True)
+    loop.run(be.start(), timeout=180)
+    yield be
+    loop.run(be.close(), timeout=60)
+
+
 def task(algorithm: str, problem: Problem, **fields: Any) -> Task:
     defaults: dict[str, Any] = {"params": {}, "seed": 3, "time_limit_s": 30.0}
     defaults.update(fields)
@@ -84,23 +102,24 @@ def test_workers_import_only_planners_and_the_stdlib(loop: Loop, backend: LocalB
         assert not modules & WEB_STACK, modules & WEB_STACK
 
 
-def test_run_returns_the_planners_result(loop: Loop, backend: LocalBackend) -> None:
+def test_run_returns_the_planners_result(loop: Loop, any_backend: Any) -> None:
     problem = Problem(GridEnv.from_rows(["...", ".#.", "..."]), (0.5, 0.5), (2.5, 2.5))
-    result = loop.run(backend.run(task("astar", problem)))
+    result = loop.run(any_backend.run(task("astar", problem)))
     assert result.status is Status.SOLVED
     assert result.length == pytest.approx(4.0)  # around the block, no corner cutting
-    assert backend.healthy() and len(backend.pids) == 2
+    assert any_backend.healthy() and len(any_backend.pids) == 2
 
 
-def test_invalid_input_comes_back_unchanged(loop: Loop, backend: LocalBackend) -> None:
+def test_invalid_input_comes_back_unchanged(loop: Loop, any_backend: Any) -> None:
     env = PolygonEnv.from_spec([], bounds=[0, 0, 10, 10])
     problem = Problem(env, (1.0, 1.0), (9.0, 9.0), raster_resolution=0.001)
     with pytest.raises(InvalidInput) as info:
-        loop.run(backend.run(task("astar", problem, max_cells=1000)))
+        loop.run(any_backend.run(task("astar", problem, max_cells=1000)))
     assert info.value.code == "LIMIT_EXCEEDED" and info.value.field == "raster_resolution"
 
 
-def test_progress_then_cancel(loop: Loop, backend: LocalBackend) -> None:
+def test_progress_then_cancel(loop: Loop, any_backend: Any) -> None:
+    backend = any_backend
     seen: list[Progress] = []
     first = threading.Event()
 
@@ -117,32 +136,38 @@ def test_progress_then_cancel(loop: Loop, backend: LocalBackend) -> None:
         backend.cancel(t.task_id)
         return await running
 
-    result = loop.run(run_and_cancel(), timeout=30)
+    result = loop.run(run_and_cancel(), timeout=60)
     assert result.status is Status.CANCELLED
     assert seen and seen[0].iteration >= 1
+    assert [p.iteration for p in seen] == sorted(p.iteration for p in seen)
 
 
-def test_dead_worker_gives_worker_lost_and_the_pool_recovers(
-    loop: Loop, backend: LocalBackend
+def test_dead_worker_gives_worker_lost_and_the_backend_recovers(
+    loop: Loop, any_backend: Any
 ) -> None:
+    """SIGKILL of the process running a task: that task fails ``WorkerLost`` as the suspect;
+    then the backend plans again (the local pool is rebuilt, a Dask worker restarted)."""
+    backend = any_backend
     t = long_task()
     started = threading.Event()
-    before = backend.pids
+    before = list(backend.pids)
 
     async def run_and_kill() -> Any:
         running = asyncio.ensure_future(backend.run(t, on_progress=lambda _p: started.set()))
-        while not started.is_set():
+        while not started.is_set() or backend.pid_of(t.task_id) is None:
             await asyncio.sleep(0.01)
-        for pid in before:
-            os.kill(pid, signal.SIGKILL)
+        os.kill(backend.pid_of(t.task_id), signal.SIGKILL)
         return await running
 
-    with pytest.raises(WorkerLost):
-        loop.run(run_and_kill(), timeout=30)
-    problem = Problem(GridEnv.from_rows(["...", "...", "..."]), (0.5, 0.5), (2.5, 2.5))
-    result = loop.run(backend.run(task("astar", problem)), timeout=60)
+    with pytest.raises(WorkerLost) as info:
+        loop.run(run_and_kill(), timeout=60)
+    assert info.value.suspect
+    problem = Problem(OPEN_GRID, (0.5, 0.5), (9.5, 9.5))
+    result = loop.run(backend.run(task("astar", problem)), timeout=120)
     assert result.status is Status.SOLVED
-    assert backend.healthy() and set(backend.pids).isdisjoint(before)
+    assert backend.healthy()
+    if isinstance(backend, LocalBackend):  # a broken pool is replaced as a whole
+        assert set(backend.pids).isdisjoint(before)
 
 
 class _StuckBackend:

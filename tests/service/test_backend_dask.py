@@ -1,5 +1,7 @@
-"""DaskBackend on a real in-process LocalCluster (2 worker processes): the LocalBackend's
-contract – results, errors, progress, cancel, crashes, the hard cap – on Dask."""
+"""DaskBackend's own cases on a real in-process LocalCluster (2 worker processes): a long numba
+call does not starve a worker's heartbeat, the hard cap restarts a worker, the documented
+commands make a cluster. The contract both backends share (results, errors, progress, cancel,
+a dead worker) runs on both in ``test_backend.py``."""
 
 from __future__ import annotations
 
@@ -9,13 +11,11 @@ import signal
 import threading
 import time
 from collections.abc import Iterator
-from typing import Any
 
 import pytest
 
 from planners.grid import GridEnv
-from planners.polygons import PolygonEnv
-from planners.problem import InvalidInput, Problem, Progress, Status
+from planners.problem import Problem, Progress, Status
 from service.backends.dask import DaskBackend
 from service.backends.local import WorkerLost
 from tests.service.test_backend import OPEN_GRID, Loop, long_task, task
@@ -48,14 +48,6 @@ async def worker_pids(be: DaskBackend) -> dict[str, int]:
     return dict(await be.client.run(os.getpid))
 
 
-def test_run_returns_the_planners_result(loop: Loop, backend: DaskBackend) -> None:
-    problem = Problem(GridEnv.from_rows(["...", ".#.", "..."]), (0.5, 0.5), (2.5, 2.5))
-    result = loop.run(backend.run(task("astar", problem)))
-    assert result.status is Status.SOLVED
-    assert result.length == pytest.approx(4.0)
-    assert backend.healthy()
-
-
 @pytest.mark.filterwarnings("ignore:Sending large graph")  # the 16 MB grid travels with the task
 def test_a_long_numba_search_does_not_starve_the_workers_heartbeat(
     loop: Loop, backend: DaskBackend
@@ -73,62 +65,6 @@ def test_a_long_numba_search_does_not_starve_the_workers_heartbeat(
     assert result.status is Status.SOLVED and result.expanded >= 15_900_000
     assert loop.run(worker_pids(backend)) == before  # no worker was dropped or restarted
     assert took > WORKER_TTL_S  # longer than the TTL (else this proves nothing)
-
-
-def test_invalid_input_comes_back_unchanged(loop: Loop, backend: DaskBackend) -> None:
-    env = PolygonEnv.from_spec([], bounds=[0, 0, 10, 10])
-    problem = Problem(env, (1.0, 1.0), (9.0, 9.0), raster_resolution=0.001)
-    with pytest.raises(InvalidInput) as info:
-        loop.run(backend.run(task("astar", problem, max_cells=1000)))
-    assert info.value.code == "LIMIT_EXCEEDED" and info.value.field == "raster_resolution"
-
-
-def test_progress_then_cancel(loop: Loop, backend: DaskBackend) -> None:
-    seen: list[Progress] = []
-    first = threading.Event()
-
-    def on_progress(progress: Progress) -> None:
-        seen.append(progress)
-        first.set()
-
-    t = long_task()
-
-    async def run_and_cancel() -> Any:
-        running = asyncio.ensure_future(backend.run(t, on_progress=on_progress))
-        while not first.is_set():
-            await asyncio.sleep(0.01)
-        backend.cancel(t.task_id)
-        return await running
-
-    result = loop.run(run_and_cancel(), timeout=60)
-    assert result.status is Status.CANCELLED
-    assert seen and seen[0].iteration >= 1
-    assert [p.iteration for p in seen] == sorted(p.iteration for p in seen)
-
-
-def test_dead_worker_gives_worker_lost_and_the_cluster_recovers(
-    loop: Loop, backend: DaskBackend
-) -> None:
-    t = long_task()
-    started = threading.Event()
-    before = loop.run(worker_pids(backend))
-
-    async def run_and_kill() -> Any:
-        running = asyncio.ensure_future(backend.run(t, on_progress=lambda _p: started.set()))
-        while not started.is_set():
-            await asyncio.sleep(0.01)
-        processing = await backend.client.processing()
-        busy = [a for a, keys in processing.items() if keys]
-        os.kill(before[busy[0]], signal.SIGKILL)
-        return await running
-
-    with pytest.raises(WorkerLost) as info:
-        loop.run(run_and_kill(), timeout=60)
-    assert info.value.suspect
-    problem = Problem(OPEN_GRID, (0.5, 0.5), (9.5, 9.5))
-    result = loop.run(backend.run(task("astar", problem)), timeout=120)
-    assert result.status is Status.SOLVED
-    assert backend.healthy()
 
 
 def test_a_planner_that_ignores_its_stop_flag_is_reaped(
