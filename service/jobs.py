@@ -401,6 +401,7 @@ class JobManager:
     async def _run(self, live: _Live) -> None:
         record = live.record
         requeued = False
+        holds_slot = True
         started = time.monotonic()
         try:
             if live.task is None:
@@ -436,10 +437,13 @@ class JobManager:
         else:
             self._mean_run_s = 0.8 * self._mean_run_s + 0.2 * (time.monotonic() - started)
             state, wire, failure = self.codec.outcome(record.id, record.request, result)
+            if not self._closing:  # the worker is done: hand its slot on while this is stored
+                holds_slot = False  # (a store round trip, ~0.5 ms on PostgreSQL, not idle time)
+                self._release()
             await self._finish(live, state, result=wire, error=failure)
         finally:
             self._running.pop(record.id, None)
-            if not self._closing:
+            if not self._closing and holds_slot:
                 if requeued:
                     self._pending.appendleft(record.id)
                 self._release()
@@ -503,7 +507,9 @@ class JobManager:
         """Other replicas see a running job's progress (at most every PUBLISH_INTERVAL_S)."""
         now = time.monotonic()
         job_id = live.record.id
-        if now - self._published.get(job_id, -PUBLISH_INTERVAL_S) < PUBLISH_INTERVAL_S:
+        # The first report waits an interval too: a job shorter than that writes no progress
+        # (its result carries the whole history, which SSE replays), one statement less.
+        if now - self._published.setdefault(job_id, now) < PUBLISH_INTERVAL_S:
             return
         self._published[job_id] = now
         progress = dict(live.record.progress or {})
@@ -656,6 +662,7 @@ class JobManager:
             error=error,
         )
         live.finishing = True
+        self._published.pop(record.id, None)  # (it grew by one entry per job before)
         if self.metrics is not None:
             self.metrics.jobs_finished.labels(state.value).inc()
             status = "SOLVED" if state is JobState.SUCCEEDED else str((error or {}).get("code"))
