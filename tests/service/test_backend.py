@@ -146,17 +146,18 @@ def test_dead_worker_gives_worker_lost_and_the_backend_recovers(
     loop: Loop, any_backend: Any
 ) -> None:
     """SIGKILL of the process running a task: that task fails ``WorkerLost`` as the suspect;
-    then the backend plans again (the local pool is rebuilt, a Dask worker restarted)."""
+    then the backend plans again (the local pool replaces the process, Dask restarts the worker)."""
     backend = any_backend
     t = long_task()
     started = threading.Event()
-    before = list(backend.pids)
+    killed: list[int] = []
 
     async def run_and_kill() -> Any:
         running = asyncio.ensure_future(backend.run(t, on_progress=lambda _p: started.set()))
         while not started.is_set() or backend.pid_of(t.task_id) is None:
             await asyncio.sleep(0.01)
-        os.kill(backend.pid_of(t.task_id), signal.SIGKILL)
+        killed.append(backend.pid_of(t.task_id))
+        os.kill(killed[0], signal.SIGKILL)
         return await running
 
     with pytest.raises(WorkerLost) as info:
@@ -166,8 +167,8 @@ def test_dead_worker_gives_worker_lost_and_the_backend_recovers(
     result = loop.run(backend.run(task("astar", problem)), timeout=120)
     assert result.status is Status.SOLVED
     assert backend.healthy()
-    if isinstance(backend, LocalBackend):  # a broken pool is replaced as a whole
-        assert set(backend.pids).isdisjoint(before)
+    if isinstance(backend, LocalBackend):  # the dead process was replaced
+        assert killed[0] not in backend.pids and len(backend.pids) == 2
 
 
 class _StuckBackend:
