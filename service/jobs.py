@@ -662,7 +662,6 @@ class JobManager:
             error=error,
         )
         live.finishing = True
-        self._published.pop(record.id, None)  # (it grew by one entry per job before)
         if self.metrics is not None:
             self.metrics.jobs_finished.labels(state.value).inc()
             status = "SOLVED" if state is JobState.SUCCEEDED else str((error or {}).get("code"))
@@ -673,6 +672,7 @@ class JobManager:
         if not live.deleted and not await self.store.update(record):
             live.deleted = True  # deleted underneath us
         live.record = record  # stored before it leaves memory: GET never sees a gap
+        self._published.pop(record.id, None)  # (it grew by one entry per job before)
         if self._live.get(record.id) is live:
             del self._live[record.id]
         self._publish_state(live)
