@@ -79,6 +79,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.ready_checks = {}
     errors.install(app)
     app.include_router(plan.router)
+    app.router.routes.insert(0, plan.raw_route())  # POST /v1/plan without FastAPI's costs
     app.include_router(mapf.router)
     app.include_router(matrix.router)
     app.include_router(algorithms.router)
@@ -89,7 +90,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(ui.router)
     app.include_router(metrics_router)
     app.mount(ui.STATIC_URL, ui.static_files(), name="static")
-    app.add_middleware(plan.PlanFastPath)  # POST /v1/plan without FastAPI's routing costs
     app.add_middleware(GunzipRequest, max_body_bytes=settings.max_body_bytes)  # gzip bodies
     # large bodies share a byte budget (bounded memory); over it they wait, then 503
     app.state.body_budget = budget = BodyBudget(settings.body_budget_bytes, settings.body_wait_s)

@@ -7,7 +7,7 @@ from typing import Any
 from fastapi import APIRouter, Request
 from pydantic_core import to_json
 from starlette.responses import Response
-from starlette.types import ASGIApp, Receive, Scope, Send
+from starlette.routing import Route
 
 from schemas.problems import ProblemDetails
 from schemas.requests import plan_request_adapter
@@ -68,42 +68,12 @@ def _json_response(wire: dict[str, Any]) -> Response:
     return Response(to_json(wire, inf_nan_mode="null"), media_type="application/json")
 
 
-class PlanFastPath:
-    """``POST /v1/plan`` served straight from the middleware stack (pure ASGI).
+def raw_route() -> Route:
+    """``POST /v1/plan`` as a plain Starlette route, put ahead of FastAPI's by ``service.app``.
 
-    The same code as the route above, without FastAPI's per-request routing, dependency and
-    exit-stack machinery (about a third of the API process's CPU per plan under load). An
-    exception is answered by the app's own exception handler for its type (problem+json), as
-    the route's would be; one without a handler propagates to ``CatchAll``. Every other method
-    and path goes through FastAPI, and the route stays registered for OpenAPI.
+    The same endpoint (``plan`` above, one implementation), without FastAPI's per-request
+    dependency solving and exit stacks; errors go through the app's exception handlers as for
+    every route. FastAPI's route stays registered for OpenAPI only (this one matches first); a
+    wrong method on the path still answers 405 with the route's ``Allow``.
     """
-
-    def __init__(self, app: ASGIApp) -> None:
-        self.app = app
-
-    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
-        if scope["type"] != "http" or scope["method"] != "POST" or scope["path"] != "/v1/plan":
-            await self.app(scope, receive, send)
-            return
-        request = Request(scope, receive)
-        try:
-            body = await read_plan_request(request)
-            owner = owner_of(scope)
-            wire = await until_disconnect(plan_now(request.app.state, body, owner), receive)
-            if wire is None:  # the client hung up: its plan is cancelled, nobody to answer
-                return
-            response = _json_response(wire)
-        except Exception as exc:
-            handler = _handler_for(request.app.exception_handlers, exc)
-            if handler is None:
-                raise
-            response = await handler(request, exc)
-        await response(scope, receive, send)
-
-
-def _handler_for(handlers: dict[Any, Any], exc: Exception) -> Any:
-    """The registered exception handler for ``exc``'s type or its nearest base, else None."""
-    for cls in type(exc).__mro__:
-        if cls in handlers:
-            return handlers[cls]
-    return None
+    return Route("/v1/plan", plan, methods=["POST"], include_in_schema=False, name="plan_raw")

@@ -1,4 +1,4 @@
-"""``PlanFastPath``: POST /v1/plan served from the middleware stack answers as the route does.
+"""POST /v1/plan through its plain Starlette route answers as FastAPI's route does.
 
 ``plan_now`` is replaced by a stub (no pool, no lifespan), so these tests pin the HTTP layer
 only: the success body and headers, the problem+json of a handled error, the last-resort 500,
@@ -8,7 +8,7 @@ and that every other method or path still goes through FastAPI's routing.
 from __future__ import annotations
 
 import asyncio
-from typing import Any, cast
+from typing import Any
 
 import httpx
 import pytest
@@ -28,12 +28,12 @@ WIRE: dict[str, Any] = {"status": "SOLVED", "path": [[0.5, 0.5], [1.5, 1.5]], "l
 
 def _app(*, fast: bool) -> FastAPI:
     app = create_app(make_settings())
-    if not fast:  # the stack is built on the first request: drop the fast path before it
-        kept = [
-            m for m in app.user_middleware if cast(object, m.cls) is not plan_route.PlanFastPath
-        ]
-        assert len(kept) == len(app.user_middleware) - 1
-        app.user_middleware = kept
+    if not fast:  # without the plain route, FastAPI's route (registered for OpenAPI) answers
+        kept = [r for r in app.router.routes if getattr(r, "name", None) != "plan_raw"]
+        assert len(kept) == len(app.router.routes) - 1
+        app.router.routes[:] = kept
+    else:
+        assert app.router.routes[0].name == "plan_raw"  # type: ignore[attr-defined]
     return app
 
 
