@@ -360,8 +360,8 @@ class LocalBackend:
             if call in self._waiting:  # never sent: it never runs
                 self._waiting.remove(call)
                 self._finished(None, call)
-            elif call.slot >= 0:
-                self._cancel[call.slot] = 1  # the caller gave up: stop the planner now
+            elif call.task_id is not None:
+                self.cancel(call.task_id)  # the caller gave up: stop the planner now
             raise
 
     def _dispatch(self, w: _Worker, call: _Call) -> None:
