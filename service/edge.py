@@ -1,6 +1,6 @@
 """The outermost ASGI layer: request id, Host check, API keys, rate limit, metrics, access log.
 
-One pure-ASGI class so that every request – ``POST /v1/plan``'s fast path included – passes
+One pure-ASGI class so that every request – ``POST /v1/plan``'s plain route included – passes
 the same checks before anything else runs, at the cost of one header scan and a wrapped
 ``send`` (a few microseconds; ``benchmarks/service.py`` measures it).
 
@@ -256,7 +256,7 @@ def _unauthenticated(given: bool) -> ProblemError:
 
 
 def _route_of(scope: Scope) -> str:
-    """The route template (bounded label values), ``/v1/plan`` for the fast path."""
+    """The route template (bounded label values), ``/v1/plan`` for its plain route."""
     route: Any = scope.get("route")
     template = getattr(route, "path", None)
     if isinstance(template, str):
