@@ -28,13 +28,12 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import shapely
 from scipy.sparse import csr_matrix
 from scipy.sparse.csgraph import dijkstra
 
 from planners.generate import random_polygon_map
 from planners.maklink import classic, improved
-from planners.maklink.graph import build_maklink
+from planners.maklink.graph import boundary_links, build_maklink
 from planners.polygons import PolygonEnv
 from planners.problem import Problem, Status
 from planners.runner import run
@@ -199,14 +198,11 @@ def graph_figures(first_map: int, n_maps: int) -> None:
         maklink = build_maklink(env)
         build_ms.append((time.perf_counter() - t) * 1000.0)
         links.append(len(maklink.links))
+        length, shortest = boundary_links(maklink)
+        ratios.extend((length / shortest).tolist())
         ring = maklink.workspace.boundary.exterior
         tol = 1e-9 * maklink.workspace.scale
         ends = maklink.links.reshape(-1, 2)
-        on = (shapely.distance(ring, shapely.points(ends)) <= tol).reshape(-1, 2)
-        one = on.sum(axis=1) == 1
-        inner = np.where(on[one, :1], maklink.links[one, 1], maklink.links[one, 0])
-        length = np.hypot(*(maklink.links[one, 0] - maklink.links[one, 1]).T)
-        ratios.extend((length / shapely.distance(ring, shapely.points(inner))).tolist())
         box = np.asarray(ring.coords)
         corners += int((np.hypot(*(ends[:, None] - box[None]).T) < tol).any(axis=0).sum())
     r = np.array(ratios)

@@ -306,3 +306,16 @@ def _convex_at_seam(points: list[list[float]], cycle: list[int], u: int, v: int)
         if cross < -_CONVEX_EPS * math.hypot(e1x, e1y) * math.hypot(e2x, e2y):
             return False
     return True
+
+
+def boundary_links(maklink: Maklink) -> tuple[np.ndarray, np.ndarray]:
+    """For links with exactly one end on the workspace boundary: their lengths, and the
+    distance from their other end to the boundary (the shortest possible boundary link)."""
+    ring = maklink.workspace.boundary.exterior
+    tol = 1e-9 * maklink.workspace.scale
+    ends = maklink.links.reshape(-1, 2)
+    on = (shapely.distance(ring, shapely.points(ends)) <= tol).reshape(-1, 2)
+    one = on.sum(axis=1) == 1
+    inner = np.where(on[one, :1], maklink.links[one, 1], maklink.links[one, 0])
+    lengths = np.hypot(*(maklink.links[one, 0] - maklink.links[one, 1]).T)
+    return lengths, shapely.distance(ring, shapely.points(inner))

@@ -13,7 +13,7 @@ from shapely.geometry import LineString, Polygon, box
 from planners.convert import grid_to_polygons
 from planners.generate import random_polygon_map
 from planners.grid import GridEnv
-from planners.maklink.graph import Maklink, build_maklink, convex_workspace
+from planners.maklink.graph import Maklink, boundary_links, build_maklink, convex_workspace
 from planners.polygons import PolygonEnv
 from planners.problem import InvalidInput
 
@@ -136,19 +136,6 @@ def test_centred_square_has_four_perpendicular_boundary_links() -> None:
     network = maklink.network((5.0, 1.0), (5.0, 9.0))
     assert len(network.nodes) == 6
     assert len(network.edges) == 4 * 1 + 2 * 2  # one pair per region + S and T to their links
-
-
-def boundary_links(maklink: Maklink) -> tuple[np.ndarray, np.ndarray]:
-    """For links with exactly one end on the workspace boundary: their lengths, and the
-    distance from their other end to the boundary (the shortest possible boundary link)."""
-    ring = maklink.workspace.boundary.exterior
-    tol = 1e-9 * maklink.workspace.scale
-    ends = maklink.links.reshape(-1, 2)
-    on = (shapely.distance(ring, shapely.points(ends)) <= tol).reshape(-1, 2)
-    one = on.sum(axis=1) == 1
-    inner = np.where(on[one, :1], maklink.links[one, 1], maklink.links[one, 0])
-    lengths = np.hypot(*(maklink.links[one, 0] - maklink.links[one, 1]).T)
-    return lengths, shapely.distance(ring, shapely.points(inner))
 
 
 def test_boundary_links_are_short_on_generated_maps() -> None:
