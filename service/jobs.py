@@ -638,8 +638,9 @@ class JobManager:
             f"The worker process running this job died {MAX_WORKER_DEATHS} times.",
         )
 
-    async def _save(self, live: _Live) -> None:
-        if not live.deleted and not await self.store.update(live.record):
+    async def _save(self, live: _Live, record: JobRecord | None = None) -> None:
+        """Store ``record`` (default: the live one); a job deleted underneath us is marked."""
+        if not live.deleted and not await self.store.update(record or live.record):
             live.deleted = True  # deleted underneath us
 
     async def _finish(
@@ -669,8 +670,7 @@ class JobManager:
             self.metrics.observe_plan(
                 record.algorithm, status, planning if isinstance(planning, float) else None
             )
-        if not live.deleted and not await self.store.update(record):
-            live.deleted = True  # deleted underneath us
+        await self._save(live, record)
         live.record = record  # stored before it leaves memory: GET never sees a gap
         self._published.pop(record.id, None)  # (it grew by one entry per job before)
         if self._live.get(record.id) is live:

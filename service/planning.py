@@ -29,14 +29,15 @@ from service.backends.local import LocalBackend, WorkerLost
 from service.convert import failure_members, limit_exceeded, map_size, result_to_wire, to_task
 from service.errors import ProblemError, field_error, from_status, from_validation_errors
 from service.maps import resolve_map
-from service.precheck import oversize
+from service.precheck import PRECHECK_BYTES, oversize
 from service.settings import Settings
 from service.worker import AnyResult, AnyTask
 
 T = TypeVar("T")
 
 OFF_LOOP_MAP_SIZE = 50_000  # grid cells or polygon vertices; bigger maps are built in a thread
-OFF_LOOP_BODY_BYTES = 256 * 1024  # bigger bodies are parsed and validated in a thread
+# bigger bodies are pre-counted, then parsed and validated in a thread (one threshold)
+OFF_LOOP_BODY_BYTES = PRECHECK_BYTES
 
 
 def _not_json(detail: str) -> ProblemError:

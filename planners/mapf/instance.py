@@ -159,6 +159,13 @@ def distance_table(graph: Graph, goals: np.ndarray) -> np.ndarray:
     return _distance_table(graph.neighbours, np.asarray(goals, dtype=np.int32))
 
 
+def plan_cost(paths: list[np.ndarray], makespan: bool) -> tuple[int, int]:
+    """(objective, the other one) of a plan, from its paths: compared lexicographically."""
+    costs = [p.shape[0] - 1 for p in paths]
+    soc, span = sum(costs), max(costs, default=0)
+    return (span, soc) if makespan else (soc, span)
+
+
 def paths_from_configs(configs: np.ndarray, goals: np.ndarray, disappear: bool) -> list[np.ndarray]:
     """Per-agent vertex paths from a (T + 1, N) array of configurations (-1 = gone), each cut
     after its last arrival at its goal."""

@@ -48,6 +48,7 @@ from planners.mapf.instance import (
     MapfResult,
     Objective,
     paths_from_configs,
+    plan_cost,
 )
 from planners.mapf.pibt import Workspace, configure, initial_priority, update_priorities
 from planners.params import param
@@ -91,7 +92,7 @@ class LacamParams:
     )
     lns: bool = param(
         True,
-        doc="After LaCAM*'s refinement (at most a quarter of the refinement time, or until it "
+        doc="After LaCAM*'s refinement (at most half of the refinement time, or until it "
         "stalls for patience_s), spend the rest on MAPF-LNS (replanning groups of 8 agents by "
         "space-time A*) instead of LaCAM* alone.",
     )
@@ -225,7 +226,7 @@ def plan(
             star_deadline = improved_at + window * (STAR_SHARE if params.lns else 1.0)
             best_g = goal.g
             plan_now = _extract(goal, goals, disappear)
-            best = (_true_cost(plan_now, costs.makespan), plan_now)
+            best = (plan_cost(plan_now, costs.makespan), plan_now)
             budget.report(iterations, float(best[0][0]))
             if params.refine_s <= 0:
                 break
@@ -233,7 +234,7 @@ def plan(
         if goal is not None and goal.g < best_g:  # LaCAM* found a cheaper way to the goal
             best_g = goal.g
             plan_now = _extract(goal, goals, disappear)
-            cost = _true_cost(plan_now, costs.makespan)
+            cost = plan_cost(plan_now, costs.makespan)
             if best is None or cost < best[0]:  # its cost model is not the true cost: check
                 best = (cost, plan_now)
                 improved_at = budget.elapsed_ms() / 1000.0
@@ -319,13 +320,6 @@ def _extract(goal: _Node, goals: np.ndarray, disappear: bool) -> list[np.ndarray
         configs.append(at.config)
         at = at.parent
     return paths_from_configs(np.array(configs[::-1], dtype=np.int32), goals, disappear)
-
-
-def _true_cost(paths: list[np.ndarray], makespan: bool) -> tuple[int, int]:
-    """(objective, the other one) of a plan, from its paths (compared lexicographically)."""
-    lengths = [p.shape[0] - 1 for p in paths]
-    soc, span = sum(lengths), max(lengths, default=0)
-    return (span, soc) if makespan else (soc, span)
 
 
 def _rewrite(

@@ -40,6 +40,7 @@ from planners.mapf.instance import (
     MapfResult,
     Objective,
     paths_from_configs,
+    plan_cost,
 )
 from planners.params import param
 from planners.problem import Budget, Status
@@ -423,10 +424,7 @@ def plan(
                                   budget, steps)  # fmt: skip
         steps += outcome.iterations or 0
         if paths is not None:
-            costs = np.array([p.shape[0] - 1 for p in paths], dtype=np.int64)
-            soc = int(costs.sum())
-            span = int(costs.max()) if n else 0
-            key = (span, soc) if makespan else (soc, span)
+            key = plan_cost(paths, makespan)
             if best_key is None or key < best_key:
                 best, best_key = paths, key
                 budget.report(steps, float(key[0]))

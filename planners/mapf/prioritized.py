@@ -22,7 +22,14 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planners.mapf.instance import GoalBehavior, Graph, MapfProblem, MapfResult, Objective
+from planners.mapf.instance import (
+    GoalBehavior,
+    Graph,
+    MapfProblem,
+    MapfResult,
+    Objective,
+    plan_cost,
+)
 from planners.mapf.spacetime import FOREVER, search
 from planners.params import param
 from planners.problem import Budget, Status
@@ -89,7 +96,7 @@ def plan(
                                              budget, best_cost, makespan)  # fmt: skip
         expanded += used
         if paths is not None:
-            cost = _cost(paths, makespan)
+            cost = plan_cost(paths, makespan)
             if best_cost is None or cost < best_cost:
                 best, best_cost = paths, cost
             budget.report(attempts, float(best_cost[0]))
@@ -123,13 +130,6 @@ def plan(
     result = MapfResult(Status.LOCAL_MINIMUM, expanded=expanded, iterations=attempts,
                         message=message)  # fmt: skip
     return result, None
-
-
-def _cost(paths: list[np.ndarray], makespan: bool) -> tuple[int, int]:
-    """(objective, the other one) of a plan: compared lexicographically."""
-    costs = [p.shape[0] - 1 for p in paths]
-    soc, span = sum(costs), max(costs, default=0)
-    return (span, soc) if makespan else (soc, span)
 
 
 def _attempt(

@@ -1,7 +1,7 @@
 """Regression and statistical checks of the MAPF solvers' quality extensions (issue 15): iterated
 PIBT, prioritized planning over several orders, LaCAM*'s refinement while time remains (with its
 stopping rules), and the space-time A* bound for a goal held late. Fixed seeds, Moving AI maps
-from ``tests/data/movingai``; no timing thresholds."""
+from ``tests/data/movingai``; timing only as a loose stop check (30 s of a 60 s budget)."""
 
 from __future__ import annotations
 
