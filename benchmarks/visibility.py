@@ -14,7 +14,7 @@ the same maps and queries as JSON and prints its lengths and timings. It needs a
 per run on "stars", so it runs ``--anchor-repeats`` times there (default 1).
 
 Part "movingai" (``--part movingai``): visibility_graph on the two 512×512 Moving AI maps in
-``tests/data/movingai`` (random512-10-0: 10 % random obstacles, ~76 000 corners; maze512-1-0:
+``tests/data/movingai`` (random512-10-0: 10 % random obstacles, ~85 000 corners; maze512-1-0:
 corridors of width 1), the last ``--queries`` scenario lines of each (the longest bucket),
 planned through ``planners.runner.run`` exactly as a ``POST /v1/plan`` grid request is (no
 registered map: every query prepares the grid's corners again) under a budget of the service's
