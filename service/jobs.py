@@ -117,6 +117,7 @@ class _Live:
     subscribers: list[asyncio.Queue[JobEvent]] = field(default_factory=list)
     deleted: bool = False
     finishing: bool = False  # its final record is being stored (nothing else may write it)
+    queued_at: float = field(default_factory=time.monotonic)  # when it last joined the queue
 
 
 def request_digest(request: dict[str, Any]) -> str:
@@ -151,7 +152,8 @@ class JobManager:
         self._free = workers
         self._spare = workers  # extra slots for synchronous plans (``slot``)
         self._pending: deque[str] = deque()  # queued job ids, FIFO
-        self._sync_waiters: deque[asyncio.Future[bool]] = deque()  # True: a spare slot
+        # /v1/plan calls waiting for a slot, with when they started waiting (True: a spare)
+        self._sync_waiters: deque[tuple[float, asyncio.Future[bool]]] = deque()
         self._admitting = 0  # submissions admitted, being stored
         self._live: dict[str, _Live] = {}
         self._tasks: set[asyncio.Task[None]] = set()
@@ -219,7 +221,7 @@ class JobManager:
             if live is not None and not live.deleted:
                 live.record.state = JobState.QUEUED
                 await self.store.update(live.record)
-        for waiter in self._sync_waiters:
+        for _, waiter in self._sync_waiters:
             waiter.cancel()
 
     # -- admission ------------------------------------------------------------------------
@@ -329,7 +331,8 @@ class JobManager:
 
     @contextlib.asynccontextmanager
     async def slot(self) -> AsyncIterator[None]:
-        """Hold one pool slot for a synchronous plan (ahead of queued jobs, same limits).
+        """Hold one pool slot for a synchronous plan (first come, first served with queued jobs;
+        same limits).
 
         Besides the ``workers`` slots, synchronous plans may take one of ``workers`` spare
         slots: such a plan waits in the backend (pickled, FIFO) for the next worker that
@@ -346,7 +349,8 @@ class JobManager:
         else:
             self._admit()
             waiter: asyncio.Future[bool] = asyncio.get_running_loop().create_future()
-            self._sync_waiters.append(waiter)
+            entry = (time.monotonic(), waiter)
+            self._sync_waiters.append(entry)
             try:
                 spare = await waiter
             except asyncio.CancelledError:
@@ -355,7 +359,7 @@ class JobManager:
                     self._give_back(spare=waiter.result())
                 else:
                     with contextlib.suppress(ValueError):
-                        self._sync_waiters.remove(waiter)
+                        self._sync_waiters.remove(entry)
                 raise
         try:
             yield
@@ -376,27 +380,48 @@ class JobManager:
         self._pump()
 
     def _pump(self) -> None:
-        while self._sync_waiters and (self._free > 0 or self._spare > 0) and not self._closing:
-            waiter = self._sync_waiters.popleft()
-            if waiter.done():
-                continue
-            if self._free > 0:  # a worker slot first, else a spare (the result says which)
-                self._free -= 1
-                waiter.set_result(False)
-            else:
-                self._spare -= 1
-                waiter.set_result(True)
+        """Hand free worker slots to the longest-waiting plans, synchronous or job alike
+        (first come, first served: a steady stream of ``/v1/plan`` calls must not starve the
+        queued jobs), then spare slots to synchronous plans still waiting."""
         while self._free > 0 and not self._closing:
-            if not self._pending:
+            waiter = self._next_waiter()
+            live = self._next_job()
+            if waiter is None and live is None:
                 return
-            live = self._live.get(self._pending.popleft())
-            if live is None or live.deleted or live.record.state is not JobState.QUEUED:
+            if waiter is not None and (live is None or waiter[0] <= live.queued_at):
+                self._sync_waiters.popleft()
+                self._free -= 1
+                waiter[1].set_result(False)
                 continue
+            assert live is not None
+            self._pending.popleft()
             self._free -= 1
             job_task = asyncio.create_task(self._run(live), name=f"job-{live.record.id}")
             self._tasks.add(job_task)
             self._running[live.record.id] = job_task
             job_task.add_done_callback(self._tasks.discard)
+        while self._spare > 0 and not self._closing:
+            waiter = self._next_waiter()
+            if waiter is None:
+                return
+            self._sync_waiters.popleft()
+            self._spare -= 1
+            waiter[1].set_result(True)
+
+    def _next_waiter(self) -> tuple[float, asyncio.Future[bool]] | None:
+        """The first synchronous plan still waiting (given-up ones dropped)."""
+        while self._sync_waiters and self._sync_waiters[0][1].done():
+            self._sync_waiters.popleft()
+        return self._sync_waiters[0] if self._sync_waiters else None
+
+    def _next_job(self) -> _Live | None:
+        """The first queued job still to run (deleted, cancelled or finished ones dropped)."""
+        while self._pending:
+            live = self._live.get(self._pending[0])
+            if live is not None and not live.deleted and live.record.state is JobState.QUEUED:
+                return live
+            self._pending.popleft()
+        return None
 
     async def _run(self, live: _Live) -> None:
         record = live.record
