@@ -32,6 +32,7 @@ import numpy as np
 from numba import njit
 
 from planners.grid import GridEnv, _is_blocked, _near_int, segment_free_uv
+from planners.heap import heap_pop, heap_push
 from planners.problem import Budget, PlanResult, Problem, Status, prepared
 
 _EPS = 1e-7  # widening of the scan's intervals (grid units): a superset, confirmed exactly
@@ -403,51 +404,6 @@ def _goal_visibility(
 
 
 @njit(cache=True)
-def _push(
-    heap_key: np.ndarray, heap_node: np.ndarray, size: int, key: float, node: int
-) -> tuple[np.ndarray, np.ndarray]:
-    if size == heap_key.shape[0]:
-        grown_key = np.empty(2 * size)
-        grown_node = np.empty(2 * size, dtype=np.int64)
-        grown_key[:size] = heap_key
-        grown_node[:size] = heap_node
-        heap_key, heap_node = grown_key, grown_node
-    i = size
-    while i > 0:
-        p = (i - 1) // 2
-        if heap_key[p] <= key:
-            break
-        heap_key[i] = heap_key[p]
-        heap_node[i] = heap_node[p]
-        i = p
-    heap_key[i] = key
-    heap_node[i] = node
-    return heap_key, heap_node
-
-
-@njit(cache=True)
-def _pop(heap_key: np.ndarray, heap_node: np.ndarray, size: int) -> int:
-    """Remove the root (the caller read it); ``size`` is the size before the pop."""
-    size -= 1
-    key, node = heap_key[size], heap_node[size]
-    i = 0
-    while True:
-        c = 2 * i + 1
-        if c >= size:
-            break
-        if c + 1 < size and heap_key[c + 1] < heap_key[c]:
-            c += 1
-        if heap_key[c] >= key:
-            break
-        heap_key[i] = heap_key[c]
-        heap_node[i] = heap_node[c]
-        i = c
-    heap_key[i] = key
-    heap_node[i] = node
-    return size
-
-
-@njit(cache=True)
 def _astar_chunk(
     blocked: np.ndarray,
     kinds: np.ndarray,
@@ -486,7 +442,7 @@ def _astar_chunk(
             counters[2] = 2
             break
         u = heap_node[0]
-        size = _pop(heap_key, heap_node, size)
+        size = heap_pop(heap_key, heap_node, size)
         if closed[u]:
             continue
         closed[u] = True
@@ -524,7 +480,7 @@ def _astar_chunk(
                 continue
             g[v] = cand
             parent[v] = u
-            heap_key, heap_node = _push(
+            heap_key, heap_node = heap_push(
                 heap_key, heap_node, size, cand + np.hypot(gu - qu, gv - qv), v
             )
             size += 1
@@ -533,7 +489,7 @@ def _astar_chunk(
             if cand < g[goal]:
                 g[goal] = cand
                 parent[goal] = u
-                heap_key, heap_node = _push(heap_key, heap_node, size, cand, goal)
+                heap_key, heap_node = heap_push(heap_key, heap_node, size, cand, goal)
                 size += 1
     counters[0] = size
     counters[1] += done

@@ -23,43 +23,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from planners.heap import heap_pop, heap_push
+
 FOREVER = np.iinfo(np.int32).max
-
-
-@njit(cache=True)
-def _push(heap_key, heap_node, size, key, node):  # type: ignore[no-untyped-def]
-    i = size
-    heap_key[i] = key
-    heap_node[i] = node
-    while i > 0:
-        p = (i - 1) >> 1
-        if heap_key[p] <= heap_key[i]:
-            break
-        heap_key[p], heap_key[i] = heap_key[i], heap_key[p]
-        heap_node[p], heap_node[i] = heap_node[i], heap_node[p]
-        i = p
-
-
-@njit(cache=True)
-def _pop(heap_key, heap_node, size):  # type: ignore[no-untyped-def]
-    node = heap_node[0]
-    size -= 1
-    heap_key[0] = heap_key[size]
-    heap_node[0] = heap_node[size]
-    i = 0
-    while True:
-        lft = 2 * i + 1
-        if lft >= size:
-            break
-        c = lft
-        if lft + 1 < size and heap_key[lft + 1] < heap_key[lft]:
-            c = lft + 1
-        if heap_key[i] <= heap_key[c]:
-            break
-        heap_key[c], heap_key[i] = heap_key[i], heap_key[c]
-        heap_node[c], heap_node[i] = heap_node[i], heap_node[c]
-        i = c
-    return node
 
 
 @njit(cache=True)
@@ -98,13 +64,15 @@ def search(  # type: ignore[no-untyped-def]
     # admissible and consistent bound that keeps the search from expanding every (v, t) below
     # it when the goal is held late (the "holding time" of MAPF-LNS's low level).
     earliest = 0 if disappear else goal_free_after + 1
-    _push(heap_key, heap_node, heap, np.int64(max(h[start], earliest)) << 42, 0)
+    heap_key, heap_node = heap_push(
+        heap_key, heap_node, heap, np.int64(max(h[start], earliest)) << 42, np.int32(0)
+    )
     heap += 1
     best[start] = 0
     expanded = 0
     while heap > 0:
-        cur = _pop(heap_key, heap_node, heap)
-        heap -= 1
+        cur = heap_node[0]
+        heap = heap_pop(heap_key, heap_node, heap)
         v, t, c = node_v[cur], node_t[cur], node_c[cur]
         layer = min(t, horizon + 1)
         if best[layer * size + v] < c:
@@ -146,18 +114,16 @@ def search(  # type: ignore[no-untyped-def]
             if best[idx] <= nc:
                 continue
             best[idx] = nc
-            if nodes == cap or heap == cap:
+            if nodes == cap:
                 cap *= 2
                 node_v = _grow(node_v, cap)
                 node_t = _grow(node_t, cap)
                 node_parent = _grow(node_parent, cap)
                 node_c = _grow(node_c, cap)
-                heap_key = _grow64(heap_key, cap)
-                heap_node = _grow(heap_node, cap)
             node_v[nodes], node_t[nodes], node_parent[nodes], node_c[nodes] = u, nt, cur, nc
             f = np.int64(max(nt + h[u], earliest))
             key = (f << 42) + (np.int64(nc) << 21) + np.int64((1 << 21) - 1 - min(nt, 2097151))
-            _push(heap_key, heap_node, heap, key, nodes)
+            heap_key, heap_node = heap_push(heap_key, heap_node, heap, key, np.int32(nodes))
             heap += 1
             nodes += 1
     return np.empty(0, np.int32), expanded
@@ -166,12 +132,5 @@ def search(  # type: ignore[no-untyped-def]
 @njit(cache=True)
 def _grow(a, cap):  # type: ignore[no-untyped-def]
     out = np.empty(cap, a.dtype)
-    out[: a.shape[0]] = a
-    return out
-
-
-@njit(cache=True)
-def _grow64(a, cap):  # type: ignore[no-untyped-def]
-    out = np.empty(cap, np.int64)
     out[: a.shape[0]] = a
     return out
