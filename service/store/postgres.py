@@ -6,6 +6,14 @@ store-assigned sequence, recovery of interrupted runs in one transaction. Schema
 numbered migrations applied at ``open()`` under an advisory lock, so replicas starting together
 apply each once. Every call is one short transaction on a small async connection pool; the
 event loop never blocks on the database.
+
+Group commit (as the SQLite store's): a job's writes – a create without an idempotency key, a
+state write, a progress report – queue for one writer; whatever queued while its last batch was
+in flight goes out as one transaction in pipeline mode (BEGIN, the statements, COMMIT in one
+round trip, one connection taken from the pool, one commit), and every caller hears back only
+after that commit (a job is still stored before its 202, its result before it is reported done).
+A single write goes alone, as before (one autocommit statement). If a batch fails, nothing of it
+is stored and each of its writes runs again alone, so one failing write fails only its caller.
 """
 
 from __future__ import annotations
@@ -153,6 +161,11 @@ class PostgresJobStore(JobStore, MapStore):
         self.lease_s = lease_s
         self._pool: AsyncConnectionPool | None = None
         self._sizes = (min_size, max_size)
+        # Writes waiting for the next group commit: (statement, parameters, caller's future);
+        # ``_writing`` while a batch is in flight, ``_writer`` the task draining later ones.
+        self._writes: list[tuple[str, Sequence[Any], asyncio.Future[TupleRow | None]]] = []
+        self._writing = False
+        self._writer: asyncio.Task[None] | None = None
 
     @property
     def pool(self) -> AsyncConnectionPool:
@@ -192,9 +205,95 @@ class PostgresJobStore(JobStore, MapStore):
             return len(MIGRATIONS)
 
     async def close(self) -> None:
+        if self._writer is not None:  # let queued writes finish: their callers are waiting
+            await asyncio.gather(self._writer, return_exceptions=True)
         if self._pool is not None:
             pool, self._pool = self._pool, None
             await pool.close()
+
+    # -- group commit ---------------------------------------------------------------------
+
+    async def _write(self, sql: str, params: Sequence[Any]) -> TupleRow | None:
+        """Run one write statement in the next group commit; its first row (or None), once
+        the transaction holding it is committed. With no batch in flight the caller sends its
+        own write at once (no task); what queues meanwhile goes in a drain task's batches."""
+        pool = self.pool  # raises if the store is not open
+        future: asyncio.Future[TupleRow | None] = asyncio.get_running_loop().create_future()
+        self._writes.append((sql, params, future))
+        if not self._writing:
+            self._writing = True
+            try:
+                await self._round(pool)
+            finally:
+                self._hand_on(pool)
+        return await future
+
+    def _hand_on(self, pool: AsyncConnectionPool) -> None:
+        """After a round: a drain task for what queued meanwhile, or idle."""
+        if self._writes and self._pool is pool:
+            self._writer = asyncio.create_task(self._drain(pool), name="pg-group-commit")
+        else:
+            self._writing = False
+            self._writer = None
+
+    async def _drain(self, pool: AsyncConnectionPool) -> None:
+        try:
+            while self._writes:
+                await self._round(pool)
+        finally:
+            self._writing = False
+            self._writer = None
+            if self._writes:  # queued while the last round failed (or the store closed)
+                self._writing = True
+                self._hand_on(pool)
+
+    async def _round(self, pool: AsyncConnectionPool) -> None:
+        """Send what is queued as one batch."""
+        batch, self._writes = self._writes, []
+        try:
+            async with pool.connection() as conn:
+                if len(batch) == 1:
+                    await self._alone(conn, batch[0])
+                else:
+                    await self._together(conn, batch)
+        except BaseException as exc:  # no connection (or cancelled): tell the callers
+            for _, _, future in batch:
+                if not future.done():
+                    future.set_exception(exc)
+            if not isinstance(exc, Exception):
+                raise
+
+    @staticmethod
+    async def _alone(
+        conn: Any, write: tuple[str, Sequence[Any], asyncio.Future[TupleRow | None]]
+    ) -> None:
+        sql, params, future = write
+        try:
+            cur = await conn.execute(sql, params)
+            row = await cur.fetchone()  # every write statement returns rows
+        except psycopg.Error as exc:
+            if not future.done():  # (a caller that gave up has a cancelled future)
+                future.set_exception(exc)
+        else:
+            if not future.done():
+                future.set_result(row)
+
+    async def _together(
+        self, conn: Any, batch: list[tuple[str, Sequence[Any], asyncio.Future[TupleRow | None]]]
+    ) -> None:
+        """One transaction, pipelined: BEGIN, every statement, COMMIT in one round trip."""
+        try:
+            async with conn.pipeline():
+                async with conn.transaction():
+                    cursors = [await conn.execute(sql, params) for sql, params, _ in batch]
+                rows = [await cur.fetchone() for cur in cursors]
+        except psycopg.Error:  # nothing of the batch is stored: each write again, alone
+            for write in batch:
+                await self._alone(conn, write)
+            return
+        for (_, _, future), row in zip(batch, rows, strict=True):
+            if not future.done():  # (a caller that gave up has a cancelled future)
+                future.set_result(row)
 
     # -- operations -----------------------------------------------------------------------
 
@@ -235,10 +334,8 @@ class PostgresJobStore(JobStore, MapStore):
             "(%s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s) "
             "ON CONFLICT (idempotency_key) DO NOTHING RETURNING seq"
         )  # ON CONFLICT on the key only: an id collision still raises (never drop a job)
-        if job.idempotency_key is None:  # one statement, one round trip (autocommit)
-            async with self.pool.connection() as conn:
-                cur = await conn.execute(insert, values)
-                row = await cur.fetchone()
+        if job.idempotency_key is None:  # one statement, in the next group commit
+            row = await self._write(insert, values)
             if row is None:  # cannot happen without a key (no conflict target to hit)
                 raise RuntimeError(f"job {job.id} was not stored")
             job.seq = int(row[0])
@@ -284,36 +381,34 @@ class PostgresJobStore(JobStore, MapStore):
         """Write the job if this replica still owns it (or nobody does); False if it was
         deleted or taken over. A cancel another replica requested is never written back."""
         note = json.dumps({"id": job.id, "kind": "state", "state": job.state.value})
-        async with self.pool.connection() as conn:
-            # One statement (one round trip, one implicit transaction): the write, fenced by
-            # ownership, and its notification, sent only if the row was written.
-            cur = await conn.execute(
-                "WITH written AS (UPDATE jobs SET state = %s, started_at = %s, "
-                "finished_at = %s, expires_at = %s, attempts = %s, worker_deaths = %s, "
-                "restarts = %s, cancel_requested = cancel_requested OR %s, progress = %s, "
-                "result = %s, error = %s, lease_until = %s "
-                "WHERE id = %s AND (owner IS NULL OR owner = %s) RETURNING cancel_requested) "
-                "SELECT cancel_requested, pg_notify(%s, %s) FROM written",
-                (
-                    job.state.value,
-                    job.started_at,
-                    job.finished_at,
-                    job.expires_at,
-                    job.attempts,
-                    job.worker_deaths,
-                    job.restarts,
-                    job.cancel_requested,
-                    _json(job.progress),
-                    _json(job.result),
-                    _json(job.error),
-                    time.time() + self.lease_s,
-                    job.id,
-                    self.replica,
-                    CHANNEL,
-                    note,
-                ),
-            )
-            row = await cur.fetchone()
+        # One statement (in the next group commit): the write, fenced by ownership, and its
+        # notification, sent only if the row was written.
+        row = await self._write(
+            "WITH written AS (UPDATE jobs SET state = %s, started_at = %s, "
+            "finished_at = %s, expires_at = %s, attempts = %s, worker_deaths = %s, "
+            "restarts = %s, cancel_requested = cancel_requested OR %s, progress = %s, "
+            "result = %s, error = %s, lease_until = %s "
+            "WHERE id = %s AND (owner IS NULL OR owner = %s) RETURNING cancel_requested) "
+            "SELECT cancel_requested, pg_notify(%s, %s) FROM written",
+            (
+                job.state.value,
+                job.started_at,
+                job.finished_at,
+                job.expires_at,
+                job.attempts,
+                job.worker_deaths,
+                job.restarts,
+                job.cancel_requested,
+                _json(job.progress),
+                _json(job.result),
+                _json(job.error),
+                time.time() + self.lease_s,
+                job.id,
+                self.replica,
+                CHANNEL,
+                note,
+            ),
+        )
         if row is None:
             return False
         job.cancel_requested = bool(row[0])
@@ -350,13 +445,12 @@ class PostgresJobStore(JobStore, MapStore):
     async def publish_progress(self, job_id: str, progress: dict[str, Any]) -> None:
         """Store a running job's latest progress and announce it (one transaction)."""
         note = json.dumps({"id": job_id, "kind": "progress", "progress": progress})
-        async with self.pool.connection() as conn:  # one statement: write and notify
-            await conn.execute(
-                "WITH written AS (UPDATE jobs SET progress = %s "
-                "WHERE id = %s AND owner = %s AND state = 'running' RETURNING id) "
-                "SELECT pg_notify(%s, %s) FROM written",
-                (Jsonb(progress), job_id, self.replica, CHANNEL, note),
-            )
+        await self._write(  # one statement: write and notify (in the next group commit)
+            "WITH written AS (UPDATE jobs SET progress = %s "
+            "WHERE id = %s AND owner = %s AND state = 'running' RETURNING id) "
+            "SELECT pg_notify(%s, %s) FROM written",
+            (Jsonb(progress), job_id, self.replica, CHANNEL, note),
+        )
 
     async def listen(self, deliver: Callable[[dict[str, Any]], None]) -> None:
         """Deliver every notification on ``CHANNEL`` until cancelled; reconnects after a

@@ -166,3 +166,43 @@ def test_sqlite_group_commit_isolates_a_failing_call_and_commits_the_rest(
     assert all(fresh for _, fresh in created) and len(created) == 20
     assert run(db, lambda s: s.get("j19")) is not None
     assert sum(batches) == 22 and len(batches) < 22  # grouped: fewer commits than calls
+
+
+def test_postgres_group_commit_isolates_a_failing_write_and_commits_the_rest(
+    postgres_url: str,
+) -> None:
+    """Concurrent writes go out as batches (one pipelined transaction each); a batch holding a
+    write that raises is retried write by write, so only that caller fails, and every answer
+    arrives after its commit (another connection sees the rows)."""
+    import psycopg
+
+    from service.store.postgres import PostgresJobStore
+
+    batches: list[int] = []
+
+    async def scenario(store: PostgresJobStore) -> list[Any]:
+        together = store._together
+
+        async def counting(conn: Any, batch: list[Any]) -> None:
+            batches.append(len(batch))
+            await together(conn, batch)
+
+        store._together = counting  # type: ignore[method-assign]
+        await store.create(job("dup"))
+        calls: list[Awaitable[Any]] = [store.create(job(f"j{i}")) for i in range(20)]
+        calls.insert(7, store.create(job("dup")))  # the id collides: UniqueViolation
+        answers = await asyncio.gather(*calls, return_exceptions=True)
+        with psycopg.connect(postgres_url) as conn:  # committed before any answer arrived
+            assert conn.execute("SELECT count(*) FROM jobs").fetchone() == (21,)
+        updated = [job(f"j{i}", state=JobState.RUNNING, attempts=1) for i in range(20)]
+        assert all(await asyncio.gather(*(store.update(r) for r in updated)))
+        assert not await store.update(job("ghost"))  # a fenced-off or missing write: False
+        return answers
+
+    answers = run(postgres_url, scenario)
+    assert isinstance(answers[7], psycopg.errors.UniqueViolation)
+    created = [a for i, a in enumerate(answers) if i != 7]
+    assert all(fresh for _, fresh in created) and len(created) == 20
+    got = run(postgres_url, lambda s: s.get("j19"))
+    assert got is not None and got.state is JobState.RUNNING and got.attempts == 1
+    assert batches and max(batches) > 1  # grouped: some batches held several writes
