@@ -118,6 +118,7 @@ class _Live:
     deleted: bool = False
     finishing: bool = False  # its final record is being stored (nothing else may write it)
     queued_at: float = field(default_factory=time.monotonic)  # when it last joined the queue
+    started: bool = False  # stored as running by ``submit`` (on a free slot), not yet run
 
 
 def request_digest(request: dict[str, Any]) -> str:
@@ -291,16 +292,39 @@ class JobManager:
         )
         # 422 if invalid or over a limit, 404 if its map id is not this key's
         task = await self.codec.task(job_id, request, parsed, owner)
+        # A worker slot free and nobody waiting before this job: it is stored as running on
+        # that slot (one write instead of a queued create and a running update).
+        direct = (
+            self._free > 0
+            and not self._closing
+            and self._next_job() is None
+            and self._next_waiter() is None
+        )
+        if direct:
+            self._free -= 1  # the slot is this job's while the store writes
+            record.state = JobState.RUNNING
+            record.started_at = time.time()
+            record.attempts = 1
         self._admitting += 1  # holds its queue place while the store writes
         try:
             stored, created = await self.store.create(record)
+        except BaseException:
+            if direct:
+                self._release()
+            raise
         finally:
             self._admitting -= 1
         if not created:  # a concurrent request claimed the key first
+            if direct:
+                self._release()
             return self._check_replay(stored, digest), False
-        self._live[job_id] = _Live(stored, task)
-        self._pending.append(job_id)
-        self._pump()
+        live = _Live(stored, task, started=direct)
+        self._live[job_id] = live
+        if direct:
+            self._dispatch(live)
+        else:
+            self._pending.append(job_id)
+            self._pump()
         return stored, True
 
     async def _by_key(self, key: str) -> JobRecord | None:
@@ -396,10 +420,7 @@ class JobManager:
             assert live is not None
             self._pending.popleft()
             self._free -= 1
-            job_task = asyncio.create_task(self._run(live), name=f"job-{live.record.id}")
-            self._tasks.add(job_task)
-            self._running[live.record.id] = job_task
-            job_task.add_done_callback(self._tasks.discard)
+            self._dispatch(live)
         while self._spare > 0 and not self._closing:
             waiter = self._next_waiter()
             if waiter is None:
@@ -407,6 +428,13 @@ class JobManager:
             self._sync_waiters.popleft()
             self._spare -= 1
             waiter[1].set_result(True)
+
+    def _dispatch(self, live: _Live) -> None:
+        """Run a job on the slot just taken for it."""
+        job_task = asyncio.create_task(self._run(live), name=f"job-{live.record.id}")
+        self._tasks.add(job_task)
+        self._running[live.record.id] = job_task
+        job_task.add_done_callback(self._tasks.discard)
 
     def _next_waiter(self) -> tuple[float, asyncio.Future[bool]] | None:
         """The first synchronous plan still waiting (given-up ones dropped)."""
@@ -431,12 +459,15 @@ class JobManager:
         try:
             if live.task is None:
                 live.task = await self.codec.task(record.id, record.request, owner=record.owner)
-            record.state = JobState.RUNNING
-            record.started_at = time.time()
-            record.attempts += 1
-            record.progress = None
-            await self._save(live)
-            self._publish_state(live)
+            if live.started:  # stored as running by ``submit`` (nobody saw it queued)
+                live.started = False
+            else:
+                record.state = JobState.RUNNING
+                record.started_at = time.time()
+                record.attempts += 1
+                record.progress = None
+                await self._save(live)
+                self._publish_state(live)
             if record.cancel_requested:  # cancelled while we were writing
                 await self._finish(live, JobState.CANCELLED, error=self._cancelled(record.id))
                 return

@@ -255,14 +255,18 @@ async def job_events(
     """Events: ``state`` (the job, on every change; the current one first), ``progress``
     (iteration, best length so far, elapsed ms; one per iteration), then ``result`` and/or
     ``error``; then the stream closes."""
-    subscription = manager.subscribe(job_id) or await manager.subscribe_remote(job_id)
+    # A job already finished when ``existing_job`` read it stays finished: no subscription,
+    # and no second (or, with replicas, third) read of the stored record.
+    subscription = None
+    if not known.state.terminal:
+        subscription = manager.subscribe(job_id) or await manager.subscribe_remote(job_id)
     if subscription is not None and subscription[0].state.terminal:
         # finished, its final write still in flight (the record in memory is complete): as
         # for a finished job, and no second ``state`` when that write is announced
         manager.unsubscribe(job_id, subscription[1])
         subscription = None
     if subscription is None:  # already finished (or gone): tell the end and close
-        record = await manager.get(job_id)
+        record = known if known.state.terminal else await manager.get(job_id)
         if record is not None:
             yield _state(record)
             # a client that subscribes after a fast job ended still gets one progress event
