@@ -497,6 +497,67 @@ def audit_jobs(base: str, phases: list[Phase]) -> int:
                 return listed
 
 
+# -- profiling (``--profile DIR``) --------------------------------------------------------------
+
+PYSPY = ROOT / ".bench" / "profile-venv" / "bin" / "py-spy"
+
+
+def ensure_pyspy() -> Path:
+    """py-spy (a profiler, never a product dependency) in its own venv under ``.bench/``."""
+    if not PYSPY.exists():
+        venv = PYSPY.parents[1]
+        subprocess.run([sys.executable, "-m", "venv", str(venv)], check=True)
+        subprocess.run([str(venv / "bin" / "pip"), "install", "-q", "py-spy==0.4.3"], check=True)
+    return PYSPY
+
+
+@contextlib.contextmanager
+def profiled(folder: Path | None, pids: Sequence[int], name: str) -> Any:
+    """``py-spy record --format raw`` of every API process in ``pids`` while the block runs
+    (non-blocking sampling at 250 Hz, idle frames off: the samples are on-CPU stacks), one
+    file per slice, ``DIR/<name>-<pid>-<n>.txt``."""
+    if folder is None:
+        yield
+        return
+    folder.mkdir(parents=True, exist_ok=True)
+    procs = []
+    for pid in pids:
+        n = len(list(folder.glob(f"{name}-{pid}-*.txt")))
+        out = folder / f"{name}-{pid}-{n}.txt"
+        cmd = [str(ensure_pyspy()), "record", "--pid", str(pid), "--format", "raw", "--rate",
+               "250", "--nonblocking", "--threads", "--output", str(out)]  # fmt: skip
+        procs.append(subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL))
+    time.sleep(0.5)  # attached
+    before = {pid: thread_cpu(pid) for pid in pids}
+    try:
+        yield
+    finally:
+        for pid, proc in zip(pids, procs, strict=True):
+            after = thread_cpu(pid)
+            proc.send_signal(signal.SIGINT)  # py-spy writes its file on SIGINT
+            delta = {
+                tid: [a - b for a, b in zip(t, before[pid].get(tid, (0.0, 0.0)), strict=True)]
+                for tid, t in after.items()
+            }
+            out = Path(str(proc.args[-1]))
+            out.with_suffix(".cpu.json").write_text(json.dumps({"pid": pid, "threads": delta}))
+        for proc in procs:
+            proc.wait(timeout=60)
+
+
+def thread_cpu(pid: int) -> dict[str, tuple[float, float]]:
+    """(user, system) CPU seconds of every thread of ``pid``, by thread id."""
+    tick = os.sysconf("SC_CLK_TCK")
+    found = {}
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            fields = (task / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        found[task.name] = (int(fields[11]) / tick, int(fields[12]) / tick)
+    return found
+
+
 # -- the bare pool -----------------------------------------------------------------------------
 
 
@@ -783,6 +844,11 @@ def main() -> None:
         help="API replicas on one store, e.g. 1,2 (2 only with postgres)",
     )  # fmt: skip
     parser.add_argument(
+        "--profile", type=Path, default=None, metavar="DIR",
+        help="py-spy record the API processes in every HTTP slice into DIR (raw stacks; "
+        "summarised by benchmarks/profile_api.py); needs .bench/profile-venv",
+    )  # fmt: skip
+    parser.add_argument(
         "--overhead-tasks", type=int, default=300, help="tasks per backend, Dask overhead probe"
     )
     args = parser.parse_args()
@@ -840,8 +906,9 @@ def main() -> None:
                                 dep.pids[len(dep.procs) :],
                             )
                             before = cpu_snapshot(servers, pool, cluster)
-                            asyncio.run(drive_split(dep, phase, body, kind, slice_s,
-                                                    clients_for(case), lean))  # fmt: skip
+                            with profiled(args.profile, servers, f"{dep.label}-{case}-{kind}"):
+                                asyncio.run(drive_split(dep, phase, body, kind, slice_s,
+                                                        clients_for(case), lean))  # fmt: skip
                             phase.add_cpu(before, cpu_snapshot(servers, pool, cluster))
                     sampler.active = None
                     before = cpu_snapshot([], pool)
@@ -888,6 +955,11 @@ def main() -> None:
             f"{dep.idle_kib / 1024:.0f} MiB, peak {dep.peak_kib / 1024:.0f} MiB; "
             f"jobs submitted {submitted}, listed by GET /v1/jobs {listed[dep.label]}"
         )
+    if args.profile is not None:  # what benchmarks/profile_api.py divides the samples by
+        (args.profile / "phases.json").write_text(json.dumps({
+            f"{lb}-{p.name.replace('/', '-')}": {"ops": len(p.latencies), "cpu_s": p.cpu}
+            for (lb, _), p in phases.items()
+        }, indent=1))  # fmt: skip
     print(store_latency())
     if pg_latency:
         print(pg_latency)
