@@ -43,6 +43,12 @@ plan and job go one at a time through every deployment (``tiny/*``, one client).
 per-task overhead <= 3 ms; PostgreSQL job throughput >= SQLite's (same backend); 2 replicas vs
 1 reported.
 
+Before/after: ``--tree PATH`` (repeatable) also runs ``local+sqlite`` from another checkout (e.g.
+``git worktree add --detach /tmp/base main``), its slices interleaved with the others', so that
+a change is measured side by side with what it replaces. ``--profile DIR`` records the API
+processes with py-spy (see ``benchmarks/profile_api.py``); py-spy costs CPU, so the throughput
+of a profiled run is not a figure to quote.
+
 Run: ``.venv/bin/python benchmarks/load.py`` (``--seconds 30 --clients 8 --workers 2``);
 scale-out: ``.venv/bin/python benchmarks/load.py --backend local,dask --store sqlite,postgres
 --replicas 1,2``
@@ -303,7 +309,7 @@ def free_port() -> int:
 
 
 def start_service(
-    workers: int, db: Path, log: Path, extra: dict[str, str] | None = None
+    workers: int, db: Path, log: Path, extra: dict[str, str] | None = None, root: Path = ROOT
 ) -> tuple[subprocess.Popen[bytes], str]:
     """``python -m service`` on a free port (``extra``: more PLANNER_* settings); waits for
     /readyz. Its own session, so that ``stop_service`` ends its process group."""
@@ -321,7 +327,7 @@ def start_service(
     }
     out = log.open("ab")
     proc = subprocess.Popen(
-        [sys.executable, "-m", "service"], cwd=ROOT, env=env, stdout=out, stderr=out,
+        [sys.executable, "-m", "service"], cwd=root, env=env, stdout=out, stderr=out,
         start_new_session=True,
     )  # fmt: skip
     base = f"http://127.0.0.1:{port}"
@@ -614,17 +620,20 @@ class Deployment:
     cluster: list[subprocess.Popen[bytes]] = field(default_factory=list)
     idle_kib: int = 0
     peak_kib: int = 0
+    root: Path = ROOT  # the source tree whose ``service`` runs (``--tree``: another checkout)
 
     @property
     def label(self) -> str:
-        return f"{self.backend}+{self.store}" + (f" x{self.replicas}" if self.replicas > 1 else "")
+        tree = "" if self.root == ROOT else f"@{self.root.name}"
+        replicas = f" x{self.replicas}" if self.replicas > 1 else ""
+        return f"{self.backend}+{self.store}{tree}{replicas}"
 
     @property
     def pids(self) -> list[int]:
         return [p.pid for p in [*self.procs, *self.cluster]]
 
     def start(self, workers: int, tmp: Path, postgres: str | None) -> None:
-        name = self.label.replace("+", "-").replace(" ", "")
+        name = self.label.replace("+", "-").replace(" ", "").replace("@", "-")
         env = {"PLANNER_BACKEND": self.backend, "PLANNER_STORE": self.store}
         if self.store == "postgres":
             from tests.conftest import new_database
@@ -637,7 +646,7 @@ class Deployment:
         for i in range(self.replicas):
             extra = {**env, "PLANNER_REPLICA_ID": f"{name}-{i}"}
             proc, base = start_service(
-                per_replica, tmp / f"{name}-{i}.sqlite3", tmp / f"{name}-{i}.log", extra
+                per_replica, tmp / f"{name}-{i}.sqlite3", tmp / f"{name}-{i}.log", extra, self.root
             )
             self.procs.append(proc)
             self.bases.append(base)
@@ -844,6 +853,10 @@ def main() -> None:
         help="API replicas on one store, e.g. 1,2 (2 only with postgres)",
     )  # fmt: skip
     parser.add_argument(
+        "--tree", type=Path, action="append", default=[], metavar="PATH",
+        help="also run local+sqlite from this checkout (e.g. main's worktree), side by side",
+    )  # fmt: skip
+    parser.add_argument(
         "--profile", type=Path, default=None, metavar="DIR",
         help="py-spy record the API processes in every HTTP slice into DIR (raw stacks; "
         "summarised by benchmarks/profile_api.py); needs .bench/profile-venv",
@@ -862,6 +875,7 @@ def main() -> None:
         if (b, s, int(r)) != ("local", "sqlite", 1) and (s == "postgres" or r == "1")
     ]
     deployments = [Deployment(b, s, r) for b, s, r in combos]
+    deployments += [Deployment("local", "sqlite", 1, root=t.resolve()) for t in args.tree]
     scaled = len(deployments) > 1
     overhead = asyncio.run(dask_overhead(args.overhead_tasks, args.workers)) if (
         "dask" in args.backend
@@ -967,10 +981,11 @@ def main() -> None:
     def tput(lb: str, name: str) -> float:
         return phases[lb, name].throughput
 
-    for case in ("astar", "aco"):
-        for kind in ("plan", "jobs"):
-            ratio = tput(anchor, f"{case}/{kind}") / max(1e-9, bare[case].throughput)
-            print(label(anchor) + f"{case}/{kind} throughput / bare pool: {ratio:.2f}")
+    for dep in [d for d in deployments if d.label == anchor or d.root != ROOT]:
+        for case in ("astar", "aco"):
+            for kind in ("plan", "jobs"):
+                ratio = tput(dep.label, f"{case}/{kind}") / max(1e-9, bare[case].throughput)
+                print(label(dep.label) + f"{case}/{kind} throughput / bare pool: {ratio:.2f}")
     errors = sum(p.errors for p in phases.values())
     lost = 0
     for dep in deployments:

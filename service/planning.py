@@ -247,8 +247,16 @@ def describe_status(status: Status, request: RequestBase) -> str:
     return status.value
 
 
+async def _disconnect(receive: Receive) -> Message:
+    """The client's ``http.disconnect`` (a GET's empty ``http.request`` is skipped)."""
+    while True:
+        message = await receive()
+        if message.get("type") == "http.disconnect":
+            return message
+
+
 async def until_disconnect(work: Awaitable[T], receive: Receive) -> T | None:
-    """Await ``work`` while watching the connection (the body is read already): when the
+    """Await ``work`` while watching the connection (the body is read, or skipped): when the
     client disconnects first, ``work`` is cancelled (its planner stopped, its pool slot or
     queue place freed) and None is returned; the caller then sends nothing."""
     task = asyncio.current_task()
@@ -262,7 +270,7 @@ async def until_disconnect(work: Awaitable[T], receive: Receive) -> T | None:
                 gone = True
                 task.cancel()
 
-    watch = asyncio.ensure_future(receive())
+    watch = asyncio.ensure_future(_disconnect(receive))
     watch.add_done_callback(on_message)
     try:
         return await work

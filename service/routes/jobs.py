@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import asyncio
 import json
 import math
 from collections.abc import AsyncIterator
@@ -12,13 +13,15 @@ from fastapi import APIRouter, Depends, Header, Path, Query, Request
 from fastapi.sse import EventSourceResponse, ServerSentEvent
 from pydantic.json_schema import SkipJsonSchema
 from starlette.responses import Response
+from starlette.routing import Route
+from starlette.types import Receive, Scope, Send
 
 from schemas.jobs import Job, JobPage, JobStateName
 from schemas.problems import ProblemDetails
 from service.edge import owner_of
 from service.errors import PROBLEM_JSON, ProblemError
 from service.jobs import JobManager
-from service.planning import read_job_request
+from service.planning import read_job_request, until_disconnect
 from service.routes.batch import BATCH_BODY_SCHEMA
 from service.routes.mapf import MAPF_BODY_SCHEMA
 from service.routes.plan import REQUEST_BODY_SCHEMA
@@ -244,7 +247,8 @@ async def delete_job(job_id: JobId, manager: Manager, request: Request) -> Respo
         200: {
             "description": "text/event-stream: `state` (JobSummary JSON), `progress` "
             "(JobProgress JSON), then `result` (PlanResultModel JSON) and/or `error` "
-            "(ProblemDetails JSON); the stream then closes."
+            "(ProblemDetails JSON); the stream then closes. A `: ping` comment every 15 s "
+            "while nothing happens."
         },
         404: _PROBLEM,
     },
@@ -254,7 +258,29 @@ async def job_events(
 ) -> AsyncIterator[ServerSentEvent]:
     """Events: ``state`` (the job, on every change; the current one first), ``progress``
     (iteration, best length so far, elapsed ms; one per iteration), then ``result`` and/or
-    ``error``; then the stream closes."""
+    ``error``; then the stream closes.
+
+    Served by ``events_raw_route`` (the same ``event_batches``, framed without FastAPI's
+    per-stream tasks); this route documents it in OpenAPI."""
+    async for batch in event_batches(job_id, manager, known):
+        for kind, data in batch:
+            if kind is None:
+                yield ServerSentEvent(comment="ping")
+            else:
+                yield ServerSentEvent(event=kind, raw_data=data)
+
+
+Event = tuple[str | None, str | None]  # (kind, JSON data); (None, None) is a keep-alive ping
+PING_S = 15.0  # a ping comment after this long without an event (proxies keep the stream)
+PING: Event = (None, None)
+
+
+async def event_batches(
+    job_id: str, manager: JobManager, known: JobRecord
+) -> AsyncIterator[list[Event]]:
+    """The events of ``GET /v1/jobs/{id}/events`` (``known``: the job as ``existing_job`` read
+    it), in batches: all that are ready at once go out together (one write: the final state
+    with its result; progress reports that queued up while the client was slow)."""
     # A job already finished when ``existing_job`` read it stays finished: no subscription,
     # and no second (or, with replicas, third) read of the stored record.
     subscription = None
@@ -268,55 +294,123 @@ async def job_events(
     if subscription is None:  # already finished (or gone): tell the end and close
         record = known if known.state.terminal else await manager.get(job_id)
         if record is not None:
-            yield _state(record)
             # a client that subscribes after a fast job ended still gets one progress event
             # per iteration, from the stored history (as a live client missing some would)
-            for progress in _unreported(record, 0):
-                yield _event("progress", progress)
-            for final in _final(record):
-                yield final
+            yield [
+                _state(record),
+                *(_event("progress", p) for p in _unreported(record, 0)),
+                *_final(record),
+            ]
         return
     snapshot, queue = subscription
     try:
-        yield _state(snapshot)
+        first = [_state(snapshot)]
         last = 0
         if snapshot.state is JobState.RUNNING and snapshot.progress is not None:
             last = int(snapshot.progress["iteration"])
-            yield _event("progress", snapshot.progress)
+            first.append(_event("progress", snapshot.progress))
+        yield first
         while True:
-            change = await queue.get()
-            if change.kind == "progress" and change.progress is not None:
-                iteration = int(change.progress["iteration"])
-                if iteration > last:
-                    last = iteration
-                    yield _event("progress", change.progress)
-                continue
-            record = change.job
-            if record is None:
-                continue
-            if record.state.terminal:
-                for progress in _unreported(record, last):
-                    yield _event("progress", progress)
-                yield _state(record)
-                for final in _final(record):
-                    yield final
-                return
-            if record.state is JobState.QUEUED:  # retried after a worker died: starts over
-                last = 0
-            yield _state(record)
+            changes = []
+            if queue.empty():
+                try:
+                    async with asyncio.timeout(PING_S):
+                        changes.append(await queue.get())
+                except TimeoutError:
+                    yield [PING]
+                    continue
+            while not queue.empty():  # what else is ready goes out in the same write
+                changes.append(queue.get_nowait())
+            batch: list[Event] = []
+            for change in changes:
+                if change.kind == "progress" and change.progress is not None:
+                    iteration = int(change.progress["iteration"])
+                    if iteration > last:
+                        last = iteration
+                        batch.append(_event("progress", change.progress))
+                    continue
+                record = change.job
+                if record is None:
+                    continue
+                if record.state.terminal:
+                    batch += [_event("progress", p) for p in _unreported(record, last)]
+                    batch.append(_state(record))
+                    batch += _final(record)
+                    yield batch
+                    return
+                if record.state is JobState.QUEUED:  # retried after a worker died: starts over
+                    last = 0
+                batch.append(_state(record))
+            if batch:
+                yield batch
     finally:
         manager.unsubscribe(job_id, queue)
 
 
-def _event(kind: str, data: Any) -> ServerSentEvent:
-    return ServerSentEvent(event=kind, raw_data=_json(data))
+def _frame(batch: list[Event]) -> bytes:
+    """SSE wire format; the data is compact JSON (``_json``: never a raw newline)."""
+    return "".join(
+        ": ping\n\n" if kind is None else f"event: {kind}\ndata: {data}\n\n" for kind, data in batch
+    ).encode()
 
 
-def _state(record: JobRecord) -> ServerSentEvent:
+EVENT_HEADERS = [
+    (b"content-type", b"text/event-stream; charset=utf-8"),
+    (b"cache-control", b"no-cache"),
+    (b"x-accel-buffering", b"no"),  # nginx: do not buffer the stream
+]
+
+
+class EventStream(Response):
+    """A ``text/event-stream`` of ``event_batches``: one body write per batch, the client's
+    disconnect watched by one future (``until_disconnect``), no extra tasks."""
+
+    def __init__(self, batches: AsyncIterator[list[Event]]) -> None:
+        self.batches = batches
+        self.status_code = 200
+        self.background = None
+        self.raw_headers = list(EVENT_HEADERS)
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        async def stream() -> None:
+            await send({"type": "http.response.start", "status": 200, "headers": self.raw_headers})
+            async for batch in self.batches:
+                await send({"type": "http.response.body", "body": _frame(batch), "more_body": True})
+            await send({"type": "http.response.body", "body": b"", "more_body": False})
+
+        await until_disconnect(stream(), receive)  # a client that hung up: the stream ends
+
+
+async def events_raw(request: Request) -> Response:
+    manager: JobManager = request.app.state.jobs
+    job_id = request.path_params["job_id"]
+    known = await existing_job(job_id, manager, request)  # 404 before the stream starts
+    return EventStream(event_batches(job_id, manager, known))
+
+
+def events_raw_route() -> Route:
+    """``GET /v1/jobs/{job_id}/events`` as a plain Starlette route, put ahead of FastAPI's by
+    ``service.app`` (as ``POST /v1/plan``): FastAPI's SSE streams spend two task groups, two
+    memory streams and a timeout per event on every stream (about a third of a small job's
+    API CPU in ``benchmarks/profile_api.py``); errors go through the app's handlers."""
+    return Route(
+        "/v1/jobs/{job_id}/events",
+        events_raw,
+        methods=["GET"],
+        include_in_schema=False,
+        name="job_events_raw",
+    )
+
+
+def _event(kind: str, data: Any) -> Event:
+    return (kind, _json(data))
+
+
+def _state(record: JobRecord) -> Event:
     return _event("state", summary(record))
 
 
-def _final(record: JobRecord) -> list[ServerSentEvent]:
+def _final(record: JobRecord) -> list[Event]:
     events = []
     if record.result is not None:
         events.append(_event("result", record.result))
