@@ -1,5 +1,6 @@
-"""Path metrics: length, turns and line-of-sight smoothing (``smooth``, the printed triplet
-deletion, and ``refine``, string pulling on top of it) – the only implementation of each.
+"""Path metrics: length, turns, clearance and line-of-sight smoothing (``smooth``, the printed
+triplet deletion, and ``refine``, string pulling on top of it) – the only implementation of
+each.
 
 Planners, results and tests all use these, so what is optimised is what is reported.
 """
@@ -11,6 +12,7 @@ from collections.abc import Callable
 from typing import Any
 
 import numpy as np
+from scipy import ndimage
 
 TURN_EPS = 1e-6  # radians: a heading change smaller than this is not a turn (at 1e7 m
 # coordinates a 1 m segment's heading is only known to ~2e-9 rad)
@@ -38,6 +40,46 @@ def turns(path: np.ndarray) -> int:
     heading = np.arctan2(seg[:, 1], seg[:, 0])
     change = np.abs(np.angle(np.exp(1j * np.diff(heading))))
     return int((change > TURN_EPS).sum())
+
+
+def clearance(
+    path_uv: np.ndarray, blocked: np.ndarray, *, spacing: float = 0.25
+) -> tuple[float, float]:
+    """``(least, mean)`` distance, in cells, from a polyline to the blocked cells of a grid.
+
+    ``path_uv`` is in grid coordinates (``GridEnv.to_grid_coords``: u right, v down, one unit
+    per cell); ``blocked`` the ``(H, W)`` occupancy. The polyline is sampled every ``spacing``
+    cells (segment midpoints of that length, plus the vertices); a sample's distance is to the
+    square of the blocked cell whose centre is nearest its own cell's centre (scipy's distance
+    transform). The mean is weighted by arc length. Multiply by the resolution for metres.
+    ``(inf, inf)`` without obstacles."""
+    pts = np.asarray(path_uv, dtype=float).reshape(-1, 2)
+    if not blocked.any() or len(pts) == 0:
+        return math.inf, math.inf
+    h, w = blocked.shape
+    _, (orow, ocol) = ndimage.distance_transform_edt(~blocked, return_indices=True)
+
+    def distance(uv: np.ndarray) -> np.ndarray:
+        row = np.clip(np.floor(uv[:, 1]).astype(np.int64), 0, h - 1)
+        col = np.clip(np.floor(uv[:, 0]).astype(np.int64), 0, w - 1)
+        r0, c0 = orow[row, col], ocol[row, col]
+        du = np.maximum(np.maximum(c0 - uv[:, 0], uv[:, 0] - (c0 + 1)), 0.0)
+        dv = np.maximum(np.maximum(r0 - uv[:, 1], uv[:, 1] - (r0 + 1)), 0.0)
+        return np.asarray(np.hypot(du, dv))
+
+    mids, weights = [np.empty((0, 2))], [np.empty(0)]
+    for a, b in zip(pts[:-1], pts[1:], strict=True):
+        span = float(np.hypot(*(b - a)))
+        n = max(1, math.ceil(span / spacing))
+        t = (np.arange(n)[:, None] + 0.5) / n
+        mids.append(a + t * (b - a))
+        weights.append(np.full(n, span / n))
+    mid, weight = np.concatenate(mids), np.concatenate(weights)
+    least = float(distance(np.concatenate([pts, mid])).min())
+    if weight.sum() <= 0:
+        return least, least
+    mean = float((distance(mid) * weight).sum() / weight.sum())
+    return least, mean
 
 
 def smooth(path: np.ndarray, visible: Callable[[np.ndarray, np.ndarray], bool]) -> np.ndarray:

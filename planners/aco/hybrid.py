@@ -81,7 +81,12 @@ class AcoHybridParams(GridColonyParams):
         le=1e6,
     )
     b: float = param(
-        1.0, doc="Potential-field weight b of the factor exp(b·χ·F̂·cos θ2).", ge=0.0, le=100.0
+        5.0,
+        doc="Potential-field weight b of the factor exp(b·χ·F̂·cos θ2). ALGORITHMS.md §4: 1 "
+        "(the paper option), which changes nothing measurable; 5 (our re-scaling) makes the "
+        "early iterations shorter at the same final length (measured in docs/algorithms.md).",
+        ge=0.0,
+        le=100.0,
     )
     k_a: float = param(
         1.0, doc="Attractive gain k_a of F_att = k_a·(goal − x), per cell.", ge=0.0, le=1e6

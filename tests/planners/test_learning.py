@@ -147,6 +147,23 @@ def walk_turns(r: PlanResult) -> float:
     return r.stages[0].turns
 
 
+def final_turns(r: PlanResult) -> float:
+    assert r.solved
+    return r.stages[-1].turns
+
+
+def first_iteration(r: PlanResult) -> float:
+    """The best final-stage length of the first iteration (convergence speed)."""
+    assert r.solved and r.convergence is not None
+    return float(r.convergence.best_length[0])
+
+
+def first_ten(r: PlanResult) -> float:
+    """The best final-stage length so far, averaged over iterations 1–10."""
+    assert r.solved and r.convergence is not None
+    return float(np.nanmean(r.convergence.best_length[:10]))
+
+
 def test_hybrid_candidates_make_the_returned_path_shorter() -> None:
     """Default run, 8 maps: smoothing 10 walks per iteration and depositing on the shortest
     smoothed one (the default) returns a shorter path than the seed's single shortest walk
@@ -163,6 +180,9 @@ def test_hybrid_candidates_make_the_returned_path_shorter() -> None:
         ({"tau_ratio": 0.001}, final_length, 0.65),  # MAX-MIN floor 10× lower: less exploration
         ({"angle_power": 0.0}, walk_length, 0.65),  # angle factor off: longer raw walks
         ({"angle_power": 0.0}, walk_turns, 0.65),  # … with more turns (the seed's aim)
+        ({"angle_power": 0.0}, final_turns, 0.4),  # … and the returned path too (43 / 22)
+        ({"b": 1.0}, first_iteration, 0.55),  # the field at the spec's b = 1: slower start
+        ({"b": 1.0}, first_ten, 0.55),
         ({"c1": 0.0, "c2": 0.0}, final_length, 0.75),  # PSO term off: deposit <= 0, no learning
         ({"smooth": False}, final_length, 1.0),
     ],
@@ -175,6 +195,32 @@ def test_hybrid_mechanism_changes_the_result_in_the_claimed_direction(
     signs = paired(changes, range(10), measure)
     assert signs.count(1) >= least * len(signs), signs
     assert signs.count(1) > 2 * signs.count(-1), signs
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "changes",
+    [
+        {"initial_pheromone": "uniform"},
+        {"initial_pheromone": "corridor"},
+        {"initial_pheromone": "descent"},
+        {"initial_pheromone": "corridor", "tau_floor": 0.01},
+        {"b": 1.0},  # the field re-scaled to b = 5 costs no final length
+    ],
+)
+def test_hybrid_mechanisms_documented_as_inert_on_the_final_length(changes: dict) -> None:
+    """docs/algorithms.md: no initial pheromone (shape or concentration) changes the returned
+    length or the first 10 iterations, and b = 5 returns the same length as b = 1: the median
+    ratio over the 40 maps stays within 0.3 % (tuning maps 100–119: within 0.1 %)."""
+    # the field's claim about the first iterations (a faster start) is checked above
+    for measure in (final_length,) if "b" in changes else (final_length, first_ten):
+        ratios = [
+            measure(hybrid_run(d, s, tuple(sorted(changes.items()))))
+            / measure(hybrid_run(d, s, ()))
+            for d in DENSITIES
+            for s in range(10)
+        ]
+        assert abs(float(np.median(ratios)) - 1.0) <= 0.003, (measure.__name__, ratios)
 
 
 def test_stored_optima_cover_every_generated_map_and_match_a_sample() -> None:
@@ -230,6 +276,7 @@ PAPER = {
         "pheromone": "cell",
         "restart_after": 0,
         "angle_power": 1.0,
+        "b": 1.0,
     },
 }
 
