@@ -13,7 +13,7 @@ the defaults' (< 1: the configuration is shorter) and how many maps it is shorte
 final-stage length, the best final-stage length so far averaged over iterations 1–10, and
 after 10 iterations), the iteration that found the answer, the mean clearance from obstacles
 (``metrics.clearance``, over the arc length) of the returned path and of the raw walk (the
-least is 0 on every map: smoothed paths touch corners), the raw walk, and the median change in
+least is 0 on most maps: smoothed paths touch corners), the raw walk, and the median change in
 turns. ``--base`` changes the reference (and every row) from the defaults. The tests' maps
 are seeds 0–9; the measurements in docs/algorithms.md use seeds 100–119, so nothing was tuned on the
 maps the tests check.

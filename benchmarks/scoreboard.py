@@ -63,6 +63,7 @@ PAPER_ACO = {
     "deposit": "paper",
     "dead_end": "discard",
     "pheromone": "cell",
+    "b": 1.0,
 }
 PAPER_HYBRID = {
     "heuristic": "paper",
@@ -113,7 +114,7 @@ ROWS = [
     Row("aco_hybrid angle off", "aco_hybrid", {"angle_power": 0.0}),
     Row("aco_hybrid field off", "aco_hybrid", {"b": 0.0}),
     Row("aco_hybrid PSO term off", "aco_hybrid", {"c1": 0.0, "c2": 0.0}),
-    Row("aco_hybrid b=6", "aco_hybrid", {"b": 6.0}, "field factor re-scaled"),
+    Row("aco_hybrid b=1", "aco_hybrid", {"b": 1.0}, "the spec's field weight"),
     Row("aco_hybrid k_r=1000", "aco_hybrid", {"k_r": 1000.0}, "repulsion re-scaled"),
     Row("aco_hybrid k_a=0.01", "aco_hybrid", {"k_a": 0.01}, "attraction ~ repulsion"),
     Row("aco_hybrid smooth off", "aco_hybrid", {"smooth": False}),

@@ -23,9 +23,11 @@ iteration-best deposit goes to the one that smooths shortest and the shortest sm
 the answer, so the colony learns, and the history measures, what is returned; ``tau_ratio``
 0.01 (``aco``: 0.001). Measured (``benchmarks/hybrid_ablation.py``): pheromone, ``candidates``,
 ``tau_ratio``, the PSO term (the positive part of Δτ) and the smoothing change the returned
-length; the initial pheromone (every shape) and the field factor (every scaling tried) do not,
-and the angle factor shortens and straightens the raw walk only. ``refine`` (string pulling,
-``planners.stages``) is off by default, as the request-level stage is.
+length; the field factor, re-scaled to ``b`` = 5 (ALGORITHMS.md §4's 1 is the paper option and
+changes nothing), makes the first iterations shorter at the same final length; the angle
+factor shortens and straightens the raw walk (the returned path is slightly longer with it);
+the initial pheromone (every shape and concentration tried) changes nothing. ``refine``
+(string pulling, ``planners.stages``) is off by default, as the request-level stage is.
 Defaults the seed does not give: τ_min 0.02, τ_max 20, corridor σ 3 cells, angle_power 1
 (chosen on the 20×20 maps of ``shared/benchmarks/seeds``).
 Geometry of the field and the initial pheromone is in cell units (resolution-free); path

@@ -174,27 +174,29 @@ def test_hybrid_candidates_make_the_returned_path_shorter() -> None:
 
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    ("changes", "measure", "least"),
+    ("changes", "measure", "least", "odds"),
     [
-        ({"candidates": 1}, final_length, 0.75),  # the learning signal: what is returned
-        ({"tau_ratio": 0.001}, final_length, 0.65),  # MAX-MIN floor 10× lower: less exploration
-        ({"angle_power": 0.0}, walk_length, 0.65),  # angle factor off: longer raw walks
-        ({"angle_power": 0.0}, walk_turns, 0.65),  # … with more turns (the seed's aim)
-        ({"angle_power": 0.0}, final_turns, 0.4),  # … and the returned path too (43 / 22)
-        ({"b": 1.0}, first_iteration, 0.55),  # the field at the spec's b = 1: slower start
-        ({"b": 1.0}, first_ten, 0.55),
-        ({"c1": 0.0, "c2": 0.0}, final_length, 0.75),  # PSO term off: deposit <= 0, no learning
-        ({"smooth": False}, final_length, 1.0),
+        ({"candidates": 1}, final_length, 0.75, 2.0),  # the learning signal: what is returned
+        ({"tau_ratio": 0.001}, final_length, 0.65, 2.0),  # MAX-MIN floor 10× lower
+        ({"angle_power": 0.0}, walk_length, 0.65, 2.0),  # angle factor off: longer raw walks
+        ({"angle_power": 0.0}, walk_turns, 0.65, 2.0),  # … with more turns (the seed's aim)
+        ({"angle_power": 0.0}, final_turns, 0.35, 1.3),  # … the returned path: weakly (35/22)
+        ({"b": 1.0}, first_iteration, 0.55, 2.0),  # the field at the spec's b = 1: slower
+        ({"b": 1.0}, first_ten, 0.55, 2.0),  # start (tuning maps: 61 / 23, 59 / 26)
+        ({"c1": 0.0, "c2": 0.0}, final_length, 0.75, 2.0),  # PSO term off: no learning
+        ({"smooth": False}, final_length, 1.0, 2.0),
     ],
 )
 def test_hybrid_mechanism_changes_the_result_in_the_claimed_direction(
-    changes: dict, measure: Callable[[PlanResult], float], least: float
+    changes: dict, measure: Callable[[PlanResult], float], least: float, odds: float
 ) -> None:
     """Switching the mechanism off makes ``measure`` larger on at least ``least`` of the 40
-    maps (and smaller on fewer maps than that); thresholds set on the tuning maps 100–109."""
+    maps, and on more than ``odds`` times as many maps as it makes it smaller; thresholds set
+    on the tuning maps 100–119 (``python benchmarks/hybrid_ablation.py --movingai --seeds
+    100-119``, docs/algorithms.md)."""
     signs = paired(changes, range(10), measure)
     assert signs.count(1) >= least * len(signs), signs
-    assert signs.count(1) > 2 * signs.count(-1), signs
+    assert signs.count(1) > odds * signs.count(-1), signs
 
 
 @pytest.mark.slow
