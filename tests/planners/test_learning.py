@@ -172,6 +172,25 @@ def test_hybrid_candidates_make_the_returned_path_shorter() -> None:
     assert signs.count(1) >= 6, signs
 
 
+def test_hybrid_field_weight_shortens_the_first_iteration() -> None:
+    """Default run, 20 maps (seeds 0–4), one iteration each (``max_iterations = 1``: the same
+    first iteration as a full run's): at the default ``b = 5`` the first iteration's best path
+    is shorter than at the specification's ``b = 1`` on at least half the maps and on more
+    than 1.5× as many maps as it is longer (tuning maps 100–119: 61 / 23 of 85)."""
+    signs = []
+    for density in DENSITIES:
+        for s in range(5):
+            problem = random_grid(100, density, s)
+            first = [
+                runner.run("aco_hybrid", problem, {"b": b}, seed=s, budget=Budget(max_iterations=1))
+                for b in (5.0, 1.0)
+            ]
+            assert all(r.length is not None for r in first)
+            signs.append(int(np.sign(round(first[1].length - first[0].length, 9))))
+    assert signs.count(1) >= 0.5 * len(signs), signs
+    assert signs.count(1) > 1.5 * signs.count(-1), signs
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize(
     ("changes", "measure", "least", "odds"),
