@@ -229,10 +229,10 @@ def cpu_snapshot(
     }
 
 
-def rss_kib(pid: int) -> int:
-    """VmRSS of ``pid`` and all its descendants (KiB)."""
+def rss_kib(pid: int, *, alone: bool = False) -> int:
+    """VmRSS of ``pid`` and all its descendants (KiB); ``alone``: of ``pid`` only."""
     total = 0
-    for p in [pid, *descendants(pid)]:
+    for p in [pid] if alone else [pid, *descendants(pid)]:
         try:
             for line in Path(f"/proc/{p}/status").read_text().splitlines():
                 if line.startswith("VmRSS:"):
@@ -293,10 +293,19 @@ class MemorySampler(threading.Thread):
         self.stopped = threading.Event()
 
     def run(self) -> None:
+        # The process tree is walked once a second, not every 50 ms: a walk reads every
+        # /proc/<pid>/stat (~1.5 ms of this process's CPU), which weighed on the HTTP slices'
+        # driver CPU only (the sampler is idle in the bare pool's slices).
+        tree: list[int] = []
+        walked, of = 0.0, None
         while not self.stopped.wait(0.05):
             dep = self.active
-            if dep is not None:
-                dep.peak_kib = max(dep.peak_kib, sum(rss_kib(p) for p in dep.pids))
+            if dep is None:
+                continue
+            if dep is not of or time.monotonic() - walked > 1.0:
+                tree = [q for p in dep.pids for q in [p, *descendants(p)]]
+                walked, of = time.monotonic(), dep
+            dep.peak_kib = max(dep.peak_kib, sum(rss_kib(p, alone=True) for p in tree))
 
 
 # -- the HTTP side -----------------------------------------------------------------------------
