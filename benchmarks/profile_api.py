@@ -13,8 +13,10 @@ Samples are taken while a thread is not idle, which on a loaded 2-core machine i
 the loop is runnable but preempted: right after a system call that woke another process (a
 worker, the client), the kernel often runs that one first, so raw sample shares overstate the
 system calls several times over. Hence innermost frames on a system-call line (``SYSCALLS``)
-share the loop's measured *system* CPU, all other samples its measured *user* CPU; the
-milliseconds are measured CPU, the samples only split it.
+share the loop's measured *system* CPU, and the Python frames its measured *user* CPU; samples
+with no Python frame above the loop (``NATIVE``: uvloop's C code, or waiting for a core) get
+no share, so uvloop's own C work is folded into the Python categories in proportion. The
+milliseconds are measured CPU; the samples only split it.
 
 Run: ``.venv/bin/python benchmarks/load.py --profile /tmp/prof`` then
 ``.venv/bin/python benchmarks/profile_api.py /tmp/prof`` (``--top 25``: the hottest innermost
@@ -50,8 +52,8 @@ RULES: list[tuple[str, str]] = [
     ("service middleware (edge, limits, connections)",
      r"service/(edge|middleware|connections|compression)\.py"),
     ("Starlette/FastAPI routing, exception wrappers", r"starlette/|fastapi/"),
-    ("event loop, tasks, timeouts (asyncio, anyio, uvloop)",
-     r"asyncio/|anyio/|Runner\.run|contextlib|weakref"),
+    ("asyncio/anyio in Python (tasks, timeouts, streams)",
+     r"asyncio/|anyio/|contextlib|weakref"),
 ]
 # fmt: on
 COMPILED = [(name, re.compile(rx)) for name, rx in RULES]
@@ -83,7 +85,15 @@ def source_line(frame: str) -> str:
     return ""
 
 
+# Innermost frame ``Runner.run``: no Python frame above the loop, i.e. uvloop's own C code
+# (libuv polling, C-level task steps) *or* the loop woken and runnable, waiting for a core;
+# py-spy cannot tell them apart without native stacks, so these samples get no CPU share.
+NATIVE = "uvloop C code or waiting for a core (not split)"
+
+
 def categorise(frames: list[str]) -> str:
+    if frames and frames[-1].startswith("Runner.run (asyncio/runners.py"):
+        return NATIVE
     if frames:
         text = source_line(frames[-1])
         for name, rx in SYSCALLS:
@@ -154,15 +164,18 @@ def main() -> None:
         )
         sys_names = {name for name, _ in SYSCALLS}
         sys_n = sum(n for name, n in cats.items() if name in sys_names)
-        user_n = total - sys_n
+        user_n = total - sys_n - cats[NATIVE]
         print(f"  {'event loop: category':<58} {'samples':>7} {'CPU ms/op':>9}")
         for name, n in cats.most_common():
             share = n / total if total else 0.0
-            if name in sys_names:
+            if name == NATIVE:
+                ms = float("nan")
+            elif name in sys_names:
                 ms = per(cpu["main-system"] * n / sys_n)
             else:
                 ms = per(cpu["main-user"] * n / user_n)
-            print(f"  {name:<58} {100 * share:>6.1f}% {ms:>9.3f}")
+            shown = "-" if name == NATIVE else f"{ms:.3f}"
+            print(f"  {name:<58} {100 * share:>6.1f}% {shown:>9}")
         if other_s:
             print(f"  {'other threads (SQLite store thread), measured':<58} {'':>7} "
                   f"{per(other_s):>9.3f}")  # fmt: skip
