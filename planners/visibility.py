@@ -546,6 +546,54 @@ def _tangent(
     return bool(min(abs(c1), abs(c2)) <= tol * np.sqrt(dx * dx + dy * dy))
 
 
+@njit(cache=True, inline="always")
+def _pseudo_angle(dx: float, dy: float) -> float:
+    """A monotone stand-in for the direction of (dx, dy) != 0, in [0, 4) clockwise from +y:
+    sorting by it sorts directions by angle, without trigonometry."""
+    a = dy / (abs(dx) + abs(dy))
+    return 1.0 - a if dx >= 0.0 else 3.0 + a
+
+
+@njit(cache=True)
+def _visible_candidates(
+    px: float,
+    py: float,
+    p_clear: bool,
+    cand: np.ndarray,
+    key: np.ndarray,
+    m: int,
+    nodes: np.ndarray,
+    tangent_only: np.ndarray,
+    index: EdgeIndex,
+    work: tuple[np.ndarray, np.ndarray],
+) -> np.ndarray:
+    """Which of the corners ``cand[:m]`` (at pseudo-angles ``key[:m]`` around p) p sees: the
+    visible ones, as a sorted array of corner numbers.
+
+    They are tested in angular order, so the edge that blocked the last blocked segment is
+    tried first: it blocks most of the next directions too (one cheap edge test instead of
+    a walk along the segment). Every result is the exact ``_segment_free`` answer.
+    """
+    edges = index[0]
+    tol = index[1][3]
+    ts, stamp = work
+    order = np.argsort(key[:m])
+    seen = np.empty(m, dtype=np.int64)
+    count = 0
+    blocker = -1
+    for t in range(m):
+        j = cand[order[t]]
+        qx, qy = nodes[j, 0], nodes[j, 1]
+        if blocker >= 0 and _crosses(px, py, qx, qy, edges, blocker, tol, ts):
+            continue  # the edge that blocked the last segment blocks this one too
+        if _segment_free(px, py, qx, qy, p_clear, tangent_only[j], index, work):
+            seen[count] = j
+            count += 1
+        else:
+            blocker = stamp[-2]
+    return np.sort(seen[:count])
+
+
 @njit(cache=True)
 def _visible_pairs(
     nodes: np.ndarray,
@@ -557,16 +605,20 @@ def _visible_pairs(
     i0: int,
     i1: int,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Pairs ``i0 <= i < i1``, ``i < j`` of corners that see each other, tangentially."""
+    """Pairs ``i0 <= i < i1``, ``i < j`` of corners that see each other, tangentially.
+
+    The tangency tests at both ends come first (they reject most pairs for a few
+    multiplications), then the survivors go through ``_visible_candidates``.
+    """
     n = nodes.shape[0]
-    edges = index[0]
     tol = index[1][3]
-    ts, stamp = work
+    cand = np.empty(n, dtype=np.int64)
+    key = np.empty(n)
     out_i = []
     out_j = []
     for i in range(i0, i1):
         px, py = nodes[i, 0], nodes[i, 1]
-        blocker = -1
+        m = 0
         for j in range(i + 1, n):
             qx, qy = nodes[j, 0], nodes[j, 1]
             if abs(qx - px) <= tol and abs(qy - py) <= tol:
@@ -575,13 +627,15 @@ def _visible_pairs(
                 continue
             if tangent_only[j] and not _tangent(qx, qy, px, py, before, after, j, tol):
                 continue
-            if blocker >= 0 and _crosses(px, py, qx, qy, edges, blocker, tol, ts):
-                continue  # the edge that blocked the last pair of i blocks this one too
-            if _segment_free(px, py, qx, qy, tangent_only[i], tangent_only[j], index, work):
-                out_i.append(i)
-                out_j.append(j)
-            else:
-                blocker = stamp[-2]
+            cand[m] = j
+            key[m] = _pseudo_angle(qx - px, qy - py)
+            m += 1
+        seen = _visible_candidates(
+            px, py, tangent_only[i], cand, key, m, nodes, tangent_only, index, work
+        )
+        for j in seen:
+            out_i.append(i)
+            out_j.append(j)
     return np.array(out_i, dtype=np.int64), np.array(out_j, dtype=np.int64)
 
 
@@ -599,11 +653,11 @@ def _visible_from(
 ) -> np.ndarray:
     """Distance from the free point s to every corner it sees tangentially (inf elsewhere)."""
     n = nodes.shape[0]
-    edges = index[0]
     tol = index[1][3]
-    ts, stamp = work
-    blocker = -1
     dist = np.full(n, np.inf)
+    cand = np.empty(n, dtype=np.int64)
+    key = np.empty(n)
+    m = 0
     for j in range(n):
         qx, qy = nodes[j, 0], nodes[j, 1]
         d = np.sqrt((qx - sx) ** 2 + (qy - sy) ** 2)
@@ -612,12 +666,11 @@ def _visible_from(
             continue
         if tangent_only[j] and not _tangent(qx, qy, sx, sy, before, after, j, tol):
             continue
-        if blocker >= 0 and _crosses(sx, sy, qx, qy, edges, blocker, tol, ts):
-            continue
-        if _segment_free(sx, sy, qx, qy, s_clear, tangent_only[j], index, work):
-            dist[j] = d
-        else:
-            blocker = stamp[-2]
+        cand[m] = j
+        key[m] = _pseudo_angle(qx - sx, qy - sy)
+        m += 1
+    for j in _visible_candidates(sx, sy, s_clear, cand, key, m, nodes, tangent_only, index, work):
+        dist[j] = np.sqrt((nodes[j, 0] - sx) ** 2 + (nodes[j, 1] - sy) ** 2)
     return dist
 
 

@@ -6,6 +6,7 @@ test cases). Every returned path is checked collision-free on the map as given.
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 from functools import cache
@@ -391,3 +392,71 @@ def test_exact_segment_test_agrees_with_shapely(env_name: str) -> None:
     got = np.array([graph.segment_free(tuple(p), tuple(q)) for p, q in zip(a, b, strict=True)])
     assert expected.any() and not expected.all()
     np.testing.assert_array_equal(got, expected)
+
+
+# -- the build's edge set against a slow reference -----------------------------------------
+
+
+def reference_edges(graph: VisibilityGraph, env: PolygonEnv) -> set[tuple[int, int]]:
+    """Every corner pair by brute force: tangent at both ends (both ring neighbours on one
+    side of the line, up to the tolerance; pinch points exempt) and free by shapely's covers
+    test. No ordering, no cached blocker, no edge grid."""
+    nodes, before, after = graph.nodes, graph.before, graph.after
+    tol = graph.index[1][3]
+    i, j = np.triu_indices(len(nodes), k=1)
+    d = nodes[j] - nodes[i]
+
+    def tangent(at: np.ndarray, towards: np.ndarray) -> np.ndarray:
+        v = nodes[towards] - nodes[at]
+        c1 = v[:, 0] * (before[at, 1] - nodes[at, 1]) - v[:, 1] * (before[at, 0] - nodes[at, 0])
+        c2 = v[:, 0] * (after[at, 1] - nodes[at, 1]) - v[:, 1] * (after[at, 0] - nodes[at, 0])
+        near = np.minimum(abs(c1), abs(c2)) <= tol * np.hypot(*v.T)
+        return ~graph.tangent_only[at] | (c1 * c2 >= 0) | near
+
+    apart = ~((abs(d[:, 0]) <= tol) & (abs(d[:, 1]) <= tol))
+    keep = apart & tangent(i, j) & tangent(j, i)
+    i, j = i[keep], j[keep]
+    free = env.segments_free(nodes[i], nodes[j])
+    return set(zip(i[free].tolist(), j[free].tolist(), strict=True))
+
+
+def star_polygon_map(rng: np.random.Generator) -> PolygonEnv:
+    """The benchmark's "stars" map in small: jittered star-shaped 10-gons on a lattice."""
+    holes = []
+    for k in range(12):
+        cx, cy = (
+            5.0 + 10.0 * (k % 4) + rng.uniform(-1, 1),
+            5.0 + 10.0 * (k // 4) + rng.uniform(-1, 1),
+        )
+        angles = 2 * np.pi * np.arange(10) / 10 + rng.uniform(0, 2 * np.pi)
+        radii = rng.uniform(1.5, 3.5, 10)
+        ring = np.column_stack([cx + radii * np.cos(angles), cy + radii * np.sin(angles)])
+        holes.append(ring[::-1].tolist())
+    return PolygonEnv.from_spec(holes, bounds=[0, 0, 40, 30])
+
+
+@pytest.mark.parametrize(
+    ("kind", "seed"),
+    [("triangles", s) for s in range(6)] + [("cells", s) for s in range(4)]
+    + [("stars", s) for s in range(3)],
+)  # fmt: skip
+def test_build_edges_equal_a_brute_force_reference(kind: str, seed: int) -> None:
+    rng = np.random.default_rng(2000 + seed)
+    env = {"triangles": random_map, "cells": random_cells_map, "stars": star_polygon_map}[kind](rng)
+    graph = build(env)
+    assert isinstance(graph, VisibilityGraph)
+    n = len(graph.nodes)
+    src = np.repeat(np.arange(n), np.diff(graph.indptr))
+    pairs = set(zip(src.tolist(), graph.indices.tolist(), strict=True))
+    assert all((j, i) in pairs for i, j in pairs)  # symmetric
+    expected = reference_edges(graph, env)
+    assert expected  # the maps have edges, so the comparison can fail
+    assert {(i, j) for i, j in pairs if i < j} == expected
+    # CSR rows are sorted, weights are the Euclidean lengths.
+    assert all(np.all(np.diff(graph.indices[a:b]) > 0) for a, b in itertools.pairwise(graph.indptr))
+    np.testing.assert_allclose(
+        graph.weights,
+        np.hypot(*(graph.nodes[graph.indices] - graph.nodes[src]).T),
+        rtol=0,
+        atol=1e-12,
+    )
