@@ -216,17 +216,33 @@ def cpu_snapshot(
     servers: Sequence[int],
     pool: concurrent.futures.ProcessPoolExecutor,
     cluster: Sequence[int] = (),
+    database: int | None = None,
 ) -> dict[str, float]:
     """CPU seconds so far: the API processes, their pools (or Dask clusters), bare pool workers,
-    this load generator."""
+    this load generator, and (``database``: the postmaster's pid) the PostgreSQL server's
+    processes, which share the machine's cores with the rest."""
     bare = list(getattr(pool, "_processes", {}) or {})
     pooled = [p for s in servers for p in descendants(s)]
-    return {
+    snapshot = {
         "api": sum(cpu_seconds(s) for s in servers),
         "api-pool": sum(cpu_seconds(p) for p in [*pooled, *cluster]),
         "bare-pool": sum(cpu_seconds(p) for p in bare),
         "driver": time.process_time(),
     }
+    if database is not None:
+        snapshot["postgres"] = sum(cpu_seconds(p) for p in [database, *descendants(database)])
+    return snapshot
+
+
+def postmaster_pid(url: str) -> int | None:
+    """The pid of the throwaway cluster's postmaster (``tests.postgres``), from its data folder."""
+    port = url.rsplit(":", 1)[1].split("/")[0]
+    for pidfile in Path(tempfile.gettempdir()).glob("planner-pg-*/data/postmaster.pid"):
+        with contextlib.suppress(OSError, ValueError, IndexError):
+            lines = pidfile.read_text().splitlines()
+            if lines[3].strip() == port:  # line 4 of postmaster.pid: the port
+                return int(lines[0])
+    return None
 
 
 def rss_kib(pid: int, *, alone: bool = False) -> int:
@@ -821,6 +837,88 @@ async def dask_overhead(total: int, workers: int, slices: int = 6) -> tuple[floa
     return latency, saturated
 
 
+class _WorkerHops:
+    """Worker plugin of ``dask_hops``: when each task key reached each worker state."""
+
+    name = "load-hops"
+
+    def setup(self, worker: Any) -> None:
+        self.times: dict[str, dict[str, float]] = {}
+        worker.load_hops = self.times
+
+    def transition(self, key: Any, start: str, finish: str, **kwargs: Any) -> None:
+        if isinstance(key, str) and key.startswith("plan-"):
+            self.times.setdefault(key, {})[f"worker {start}>{finish}"] = time.time()
+
+
+async def dask_hops(total: int, workers: int) -> dict[str, float]:
+    """Where one task at a time spends its time on Dask: the median time (ms after
+    ``Client.submit``) at which the tiny A* task reaches each step – the scheduler's
+    ``update_graph`` and transitions (in this process), the worker's transitions (its own
+    process, same clock), the result pushed back to the client (``DaskBackend._on_result``).
+    Printed and returned."""
+    from distributed.diagnostics.plugin import SchedulerPlugin, WorkerPlugin
+
+    from service.backends.dask import DaskBackend
+    from service.backends.dask_worker import RESULT_TOPIC
+
+    marks: dict[str, dict[str, float]] = {}
+
+    def mark(key: Any, name: str) -> None:
+        if isinstance(key, str) and key.startswith("plan-"):
+            marks.setdefault(key, {})[name] = time.time()
+
+    class SchedulerHops(SchedulerPlugin):  # type: ignore[misc]
+        name = "load-hops"
+
+        def update_graph(self, scheduler: Any, *, keys: Any = (), **kwargs: Any) -> None:
+            for key in keys:
+                mark(key, "scheduler update_graph done")
+
+        def transition(self, key: Any, start: str, finish: str, *args: Any, **kw: Any) -> None:
+            mark(key, f"scheduler {start}>{finish}")
+
+    worker_plugin = type("WorkerHops", (_WorkerHops, WorkerPlugin), {})
+    dask = DaskBackend(workers)
+    await dask.start()
+    try:
+        dask._cluster.scheduler.add_plugin(SchedulerHops())
+        await dask.client.register_plugin(worker_plugin())
+        client, submit, on_result = dask.client, dask.client.submit, dask._on_result
+
+        def marked_submit(*args: Any, key: str, **kwargs: Any) -> Any:
+            mark(key, "client submit")
+            return submit(*args, key=key, **kwargs)
+
+        def marked_result(event: tuple[float, dict[str, Any]]) -> None:
+            mark(str(event[1].get("key")), "client result pushed")
+            on_result(event)
+
+        client.submit = marked_submit
+        client.unsubscribe_topic(RESULT_TOPIC)
+        client.subscribe_topic(RESULT_TOPIC, marked_result)
+        await one_at_a_time_ms(dask, 20, 900_000)
+        marks.clear()
+        latency = await one_at_a_time_ms(dask, total, 0)
+        await asyncio.sleep(0.5)
+        seen = await client.run(lambda dask_worker: dask_worker.load_hops)
+    finally:
+        await dask.close()
+    steps: dict[str, list[float]] = {}
+    for key, own in marks.items():
+        if "client submit" not in own:
+            continue
+        merged = {**own, **{n: t for w in seen.values() for n, t in w.get(key, {}).items()}}
+        for name, at in merged.items():
+            steps.setdefault(name, []).append(1000 * (at - own["client submit"]))
+    medians = {n: statistics.median(xs) for n, xs in steps.items() if len(xs) >= total // 2}
+    head = f"Dask hops, one tiny A* task at a time ({total} tasks, {workers} workers)"
+    print(f"{head}: median latency {statistics.median(latency):.3f} ms; ms after Client.submit:")
+    for name, at in sorted(medians.items(), key=lambda item: item[1]):
+        print(f"  {at:8.3f}  {name}")
+    return medians
+
+
 def parse_list(text: str, allowed: Sequence[str]) -> list[str]:
     items = [t.strip() for t in text.split(",") if t.strip()]
     bad = [t for t in items if t not in allowed]
@@ -911,6 +1009,7 @@ def main() -> None:
             from tests.postgres import PostgresCluster
 
             postgres = stack.enter_context(PostgresCluster())
+        database = postmaster_pid(postgres) if postgres else None
         sampler = MemorySampler()
         sampler.start()
         pool = bare_pool(args.workers)
@@ -928,11 +1027,12 @@ def main() -> None:
                                 [p.pid for p in dep.procs],
                                 dep.pids[len(dep.procs) :],
                             )
-                            before = cpu_snapshot(servers, pool, cluster)
+                            db = database if dep.store == "postgres" else None
+                            before = cpu_snapshot(servers, pool, cluster, db)
                             with profiled(args.profile, servers, f"{dep.label}-{case}-{kind}"):
                                 asyncio.run(drive_split(dep, phase, body, kind, slice_s,
                                                         clients_for(case), lean))  # fmt: skip
-                            phase.add_cpu(before, cpu_snapshot(servers, pool, cluster))
+                            phase.add_cpu(before, cpu_snapshot(servers, pool, cluster, db))
                     sampler.active = None
                     before = cpu_snapshot([], pool)
                     bare_slice(pool, body, bare[case], slice_s, clients_for(case))
