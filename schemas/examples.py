@@ -355,13 +355,13 @@ PROBLEM_EXAMPLE: dict[str, Any] = {
 # POST /v1/jobs's 202 answer (id and times differ per job).
 JOB_EXAMPLE: dict[str, Any] = {
     "id": "f5f004ef-8f30-4905-9af9-1e6dd83eb1eb",
-    "state": "queued",
+    "state": "running",  # a free worker slot: stored as running (else "queued", attempts 0)
     "algorithm": "astar",
     "created_at": "2026-12-15T07:16:21.675981+00:00",
-    "started_at": None,
+    "started_at": "2026-12-15T07:16:21.676012+00:00",
     "finished_at": None,
     "expires_at": None,
-    "attempts": 0,
+    "attempts": 1,
     "cancel_requested": False,
     "progress": None,
     "error": None,
