@@ -86,6 +86,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(health.router)
     app.include_router(jobs.router)
     app.router.routes.insert(1, jobs.events_raw_route())  # SSE without FastAPI's stream tasks
+    app.router.routes.insert(2, jobs.submit_raw_route())  # POST /v1/jobs without its dependencies
     app.include_router(maps.router)
     app.include_router(batch.router)
     app.include_router(ui.router)

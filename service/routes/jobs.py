@@ -32,11 +32,12 @@ router = APIRouter(prefix="/v1/jobs", tags=["jobs"])
 MAX_JOB_ID = 64  # longer ids are never issued: 404 without asking the store
 CURSOR_MAX = 2**63 - 1  # cursors are SQLite integer sequence numbers
 JobId = Annotated[str, Path(description="Job id from POST /v1/jobs.")]
+MAX_IDEMPOTENCY_KEY = 255
 IdempotencyKey = Annotated[
     str | SkipJsonSchema[None],
     Header(
         min_length=1,
-        max_length=255,
+        max_length=MAX_IDEMPOTENCY_KEY,
         description="Client-chosen key: a replay with the same body returns the same job; "
         "the same key with a different body is 422.",
     ),
@@ -160,6 +161,38 @@ async def submit_job(
     if not created:
         headers["Idempotent-Replayed"] = "true"
     return job_response(record, 202, **headers)
+
+
+async def submit_raw(request: Request) -> Response:
+    """``POST /v1/jobs`` without FastAPI's dependency solving: the route's own endpoint. An
+    ``Idempotency-Key`` outside its declared bounds is handed to FastAPI's route, whose 422 it
+    is (one validation of the header, not a copy)."""
+    key = request.headers.get("idempotency-key")
+    if key is not None and not 1 <= len(key) <= MAX_IDEMPOTENCY_KEY:
+        return _ByFastAPI()
+    manager: JobManager = request.app.state.jobs
+    return await submit_job(request, manager, key)
+
+
+class _ByFastAPI(Response):
+    """Answer by FastAPI's own ``POST /v1/jobs`` route (the body is still unread)."""
+
+    def __init__(self) -> None:
+        self.background = None
+
+    async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
+        for route in router.routes:  # this module's router, as included by ``service.app``
+            if getattr(route, "endpoint", None) is submit_job:
+                await route.handle(scope, receive, send)
+                return
+        raise RuntimeError("FastAPI's POST /v1/jobs route is not registered")
+
+
+def submit_raw_route() -> Route:
+    """``POST /v1/jobs`` as a plain Starlette route, put ahead of FastAPI's by ``service.app``
+    (as ``POST /v1/plan``); FastAPI's route documents it in OpenAPI and answers a bad key."""
+    return Route("/v1/jobs", submit_raw, methods=["POST"], include_in_schema=False,
+                 name="submit_job_raw")  # fmt: skip
 
 
 @router.get(
