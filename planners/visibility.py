@@ -126,16 +126,8 @@ def build(env: PolygonEnv, *, budget: Budget | None = None) -> VisibilityGraph |
         return stop
     i = np.concatenate(rows) if rows else np.zeros(0, dtype=np.int64)
     j = np.concatenate(cols) if cols else np.zeros(0, dtype=np.int64)
-    src = np.concatenate([i, j])
-    dst = np.concatenate([j, i])
-    order = np.lexsort((dst, src))
-    src, dst = src[order], dst[order]
-    indptr = np.zeros(n + 1, dtype=np.int64)
-    np.cumsum(np.bincount(src, minlength=n), out=indptr[1:])
-    weights = np.hypot(*(nodes[dst] - nodes[src]).T) if len(src) else np.zeros(0)
-    return VisibilityGraph(
-        nodes, before, after, tangent_only, index, indptr, dst.astype(np.int64), weights
-    )
+    indptr, indices, weights = _csr(nodes, i, j)
+    return VisibilityGraph(nodes, before, after, tangent_only, index, indptr, indices, weights)
 
 
 def plan(
@@ -568,30 +560,39 @@ def _visible_candidates(
     work: tuple[np.ndarray, np.ndarray],
 ) -> np.ndarray:
     """Which of the corners ``cand[:m]`` (at pseudo-angles ``key[:m]`` around p) p sees: the
-    visible ones, as a sorted array of corner numbers.
+    visible ones, in the order of ``cand``.
 
-    They are tested in angular order, so the edge that blocked the last blocked segment is
-    tried first: it blocks most of the next directions too (one cheap edge test instead of
-    a walk along the segment). Every result is the exact ``_segment_free`` answer.
+    They are tested in angular order (a counting sort into about one angular bucket per
+    candidate), so the edge that blocked the last blocked segment is tried first: it blocks
+    most of the next directions too (one cheap edge test instead of a walk along the
+    segment). Every result is the exact ``_segment_free`` answer.
     """
     edges = index[0]
     tol = index[1][3]
     ts, stamp = work
-    order = np.argsort(key[:m])
-    seen = np.empty(m, dtype=np.int64)
-    count = 0
-    blocker = -1
+    start = np.zeros(m + 1, dtype=np.int64)
+    bucket = np.empty(m, dtype=np.int64)
     for t in range(m):
-        j = cand[order[t]]
+        bucket[t] = min(int(key[t] * (0.25 * m)), m - 1)
+        start[bucket[t] + 1] += 1
+    for b in range(m):
+        start[b + 1] += start[b]
+    order = np.empty(m, dtype=np.int64)
+    for t in range(m):
+        order[start[bucket[t]]] = t
+        start[bucket[t]] += 1
+    visible = np.zeros(m, dtype=np.bool_)
+    blocker = -1
+    for t in order:
+        j = cand[t]
         qx, qy = nodes[j, 0], nodes[j, 1]
         if blocker >= 0 and _crosses(px, py, qx, qy, edges, blocker, tol, ts):
             continue  # the edge that blocked the last segment blocks this one too
         if _segment_free(px, py, qx, qy, p_clear, tangent_only[j], index, work):
-            seen[count] = j
-            count += 1
+            visible[t] = True
         else:
             blocker = stamp[-2]
-    return np.sort(seen[:count])
+    return cand[:m][visible]
 
 
 @njit(cache=True)
@@ -637,6 +638,35 @@ def _visible_pairs(
             out_i.append(i)
             out_j.append(j)
     return np.array(out_i, dtype=np.int64), np.array(out_j, dtype=np.int64)
+
+
+@njit(cache=True)
+def _csr(
+    nodes: np.ndarray, i: np.ndarray, j: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Both directions of the pairs ``i < j`` (sorted by i, then j) as CSR rows with sorted
+    columns and Euclidean weights. Row u receives its smaller neighbours (pairs ending at u,
+    in order of i) before its larger ones (pairs starting at u), so it is sorted as filled."""
+    n = nodes.shape[0]
+    indptr = np.zeros(n + 1, dtype=np.int64)
+    for k in range(i.shape[0]):
+        indptr[i[k] + 1] += 1
+        indptr[j[k] + 1] += 1
+    for u in range(n):
+        indptr[u + 1] += indptr[u]
+    cursor = indptr[:-1].copy()
+    indices = np.empty(2 * i.shape[0], dtype=np.int64)
+    weights = np.empty(2 * i.shape[0])
+    for k in range(i.shape[0]):
+        a, b = i[k], j[k]
+        w = np.hypot(nodes[b, 0] - nodes[a, 0], nodes[b, 1] - nodes[a, 1])
+        indices[cursor[a]] = b
+        weights[cursor[a]] = w
+        cursor[a] += 1
+        indices[cursor[b]] = a
+        weights[cursor[b]] = np.hypot(nodes[a, 0] - nodes[b, 0], nodes[a, 1] - nodes[b, 1])
+        cursor[b] += 1
+    return indptr, indices, weights
 
 
 @njit(cache=True)
