@@ -583,13 +583,13 @@ def _visible_candidates(
         start[bucket[t]] += 1
     visible = np.zeros(m, dtype=np.bool_)
     blocker = -1
-    for t in order:
-        j = cand[t]
+    for slot in order:
+        j = cand[slot]
         qx, qy = nodes[j, 0], nodes[j, 1]
         if blocker >= 0 and _crosses(px, py, qx, qy, edges, blocker, tol, ts):
             continue  # the edge that blocked the last segment blocks this one too
         if _segment_free(px, py, qx, qy, p_clear, tangent_only[j], index, work):
-            visible[t] = True
+            visible[slot] = True
         else:
             blocker = stamp[-2]
     return cand[:m][visible]
