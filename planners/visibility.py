@@ -43,6 +43,10 @@ from planners.problem import Budget, PlanResult, Problem, Status, prepared
 
 # Pair tests per compiled call between two budget checks of the build.
 _PAIRS_PER_CHUNK = 200_000
+# Angular buckets per candidate when a corner's candidates are put in angular order: finer
+# buckets, closer to a true sort, let the cached blocker catch more (stars map: 1 -> 75 k
+# caught, 8 -> 85 k of the 110 k; a true sort: 85 k, but the sort costs more).
+_BUCKETS_PER_CANDIDATE = 8
 
 
 @dataclass(frozen=True, eq=False)
@@ -562,20 +566,21 @@ def _visible_candidates(
     """Which of the corners ``cand[:m]`` (at pseudo-angles ``key[:m]`` around p) p sees: the
     visible ones, in the order of ``cand``.
 
-    They are tested in angular order (a counting sort into about one angular bucket per
-    candidate), so the edge that blocked the last blocked segment is tried first: it blocks
-    most of the next directions too (one cheap edge test instead of a walk along the
-    segment). Every result is the exact ``_segment_free`` answer.
+    They are tested in angular order (a counting sort into ``_BUCKETS_PER_CANDIDATE``
+    angular buckets per candidate), so the edge that blocked the last blocked segment is tried
+    first: it blocks most of the next directions too (one cheap edge test instead of a walk
+    along the segment). Every result is the exact ``_segment_free`` answer.
     """
     edges = index[0]
     tol = index[1][3]
     ts, stamp = work
-    start = np.zeros(m + 1, dtype=np.int64)
+    buckets = _BUCKETS_PER_CANDIDATE * m
+    start = np.zeros(buckets + 1, dtype=np.int64)
     bucket = np.empty(m, dtype=np.int64)
     for t in range(m):
-        bucket[t] = min(int(key[t] * (0.25 * m)), m - 1)
+        bucket[t] = min(int(key[t] * (0.25 * buckets)), buckets - 1)
         start[bucket[t] + 1] += 1
-    for b in range(m):
+    for b in range(buckets):
         start[b + 1] += start[b]
     order = np.empty(m, dtype=np.int64)
     for t in range(m):
