@@ -191,8 +191,7 @@ def _check_not_thinner_than_the_tolerance(env: PolygonEnv) -> None:
     tolerance = TOLERANCE * env.scale
     xmin, ymin, _, _ = env.boundary.bounds  # shifted to the map's corner: no 1e9-scale rounding
     local = shapely.transform(np.array(env.obstacles, dtype=object), lambda c: c - (xmin, ymin))
-    shrunk = shapely.buffer(local, -2 * tolerance, quad_segs=1, join_style="mitre")
-    thin = np.flatnonzero(shapely.is_empty(shrunk))
+    thin = _vanish_when_shrunk(local, 2 * tolerance)
     if len(thin):
         i = int(thin[0])
         raise InvalidInput(
@@ -201,6 +200,24 @@ def _check_not_thinner_than_the_tolerance(env: PolygonEnv) -> None:
             "obstacle bigger.",
             field=f"map.obstacles.{i}",
         )
+
+
+def _vanish_when_shrunk(polygons: np.ndarray, distance: float) -> np.ndarray:
+    """Indices of the polygons that a mitred inward buffer by ``distance`` leaves empty.
+
+    Only doubtful ones are buffered (the buffer was half of a 200-polygon map's validation):
+    the mitred offset curve stays within the mitre limit (5) × ``distance`` of the boundary,
+    so a polygon with a point farther than ``reach`` = 6 × ``distance`` from its boundary keeps
+    it, and that is certain when its area exceeds the area of all points within ``reach`` of
+    its edges (at most a capsule per edge: 2·reach·length + π·reach² per vertex).
+    """
+    reach = 6.0 * distance
+    covered = 2.0 * reach * shapely.length(polygons) + (
+        np.pi * reach**2 * shapely.get_num_coordinates(polygons)
+    )
+    doubtful = np.flatnonzero(~(shapely.area(polygons) > covered))
+    shrunk = shapely.buffer(polygons[doubtful], -distance, quad_segs=1, join_style="mitre")
+    return np.asarray(doubtful[np.asarray(shapely.is_empty(shrunk), dtype=bool)])
 
 
 def _obstacles(obstacles: Sequence[Sequence[Sequence[float]]]) -> tuple[Polygon, ...]:

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import shapely
 
-from planners.polygons import PolygonEnv
+from planners.polygons import PolygonEnv, _vanish_when_shrunk
 from planners.problem import InvalidInput
 
 UNIT = [[0, 0], [1, 0], [1, 1], [0, 1]]
@@ -126,3 +126,42 @@ def test_obstacle_union_is_the_overlay_union(offset: float) -> None:
     assert env.free.area == pytest.approx(11 * 11 - expected.area)
     overlay = env.boundary.difference(expected)
     assert env.free.is_valid and env.free.symmetric_difference(overlay).area == 0.0
+
+
+def test_thin_obstacle_check_buffers_only_doubtful_polygons() -> None:
+    """``_vanish_when_shrunk`` skips the buffer for polygons its area bound proves thick: it
+    must refuse exactly what buffering every polygon refuses (random rectangles, slivers,
+    triangles and stars from far thinner to far thicker than the distance)."""
+    rng = np.random.default_rng(5)
+    distance = 1e-3
+    polys = []
+    for _ in range(400):
+        cx, cy = rng.uniform(-50, 50, size=2)
+        size = distance * 10 ** rng.uniform(-1, 4)
+        kind = rng.integers(3)
+        if kind == 0:  # rectangle, possibly a sliver
+            w, h = size, size * 10 ** rng.uniform(0, 3)
+            polys.append(shapely.box(cx, cy, cx + w, cy + h))
+        elif kind == 1:  # triangle
+            pts = rng.uniform(-size, size, size=(3, 2)) + (cx, cy)
+            polys.append(shapely.Polygon(pts))
+        else:  # star
+            angles = 2 * np.pi * np.arange(10) / 10
+            radii = size * np.where(np.arange(10) % 2 == 0, 1.0, rng.uniform(0.05, 0.9))
+            polys.append(
+                shapely.Polygon(
+                    np.column_stack([cx + radii * np.cos(angles), cy + radii * np.sin(angles)])
+                )
+            )
+    arr = np.array([p for p in polys if p.is_valid and p.area > 0], dtype=object)
+    full = np.flatnonzero(
+        shapely.is_empty(shapely.buffer(arr, -distance, quad_segs=1, join_style="mitre"))
+    )
+    got = _vanish_when_shrunk(arr, distance)
+    np.testing.assert_array_equal(got, full)
+    assert 0 < len(full) < len(arr)  # both outcomes occur, so the comparison can fail
+    reach = 6 * distance
+    skipped = shapely.area(arr) > 2 * reach * shapely.length(arr) + (
+        np.pi * reach**2 * shapely.get_num_coordinates(arr)
+    )
+    assert skipped.any() and not skipped.all()
