@@ -63,7 +63,6 @@ PAPER_ACO = {
     "deposit": "paper",
     "dead_end": "discard",
     "pheromone": "cell",
-    "b": 1.0,
 }
 PAPER_HYBRID = {
     "heuristic": "paper",
@@ -71,6 +70,7 @@ PAPER_HYBRID = {
     "deposit": "paper",
     "dead_end": "discard",
     "pheromone": "cell",
+    "b": 1.0,
 }
 
 

@@ -1,9 +1,10 @@
 """The job manager: admission, dispatch to the executor backend, progress, cancellation, retries.
 
 Strategy: every state change happens on the event loop, so the scheduler needs no locks.
-``_pump`` runs after anything that frees a pool slot or queues work and hands free slots out,
-first to waiting ``/v1/plan`` calls (interactive, with a hard cap) and then to queued jobs in
-FIFO order; at most ``workers`` tasks are ever in the backend. Live jobs (queued or running)
+``_pump`` runs after anything that frees a pool slot or queues work and hands free slots out
+first come, first served to waiting ``/v1/plan`` calls (interactive, with a hard cap) and
+queued jobs alike; at most ``workers`` tasks are ever in the backend (plus, for ``/v1/plan``,
+``workers`` spares waiting in it, see ``slot``). Live jobs (queued or running)
 are held in memory with their latest progress and written through to the store on every state
 change; the store is the source of truth for everything else and for recovery.
 
@@ -117,7 +118,8 @@ class _Live:
     subscribers: list[asyncio.Queue[JobEvent]] = field(default_factory=list)
     deleted: bool = False
     finishing: bool = False  # its final record is being stored (nothing else may write it)
-    queued_at: float = field(default_factory=time.monotonic)  # when it last joined the queue
+    queued_at: float = field(default_factory=time.monotonic)  # when it was submitted (a job
+    # put back after a worker died keeps it, and its place at the head of the queue)
     started: bool = False  # stored as running by ``submit`` (on a free slot), not yet run
 
 
@@ -219,7 +221,10 @@ class JobManager:
         await asyncio.gather(*self._tasks, return_exceptions=True)
         for job_id, _ in running:
             live = self._live.get(job_id)
-            if live is not None and not live.deleted:
+            # (a job cancelled while its final record was being written is left as that
+            # write leaves it: finished, or running and re-run on start – never queued over
+            # a stored result, which would run it twice)
+            if live is not None and not live.deleted and not live.finishing:
                 live.record.state = JobState.QUEUED
                 await self.store.update(live.record)
         for _, waiter in self._sync_waiters:
@@ -320,7 +325,12 @@ class JobManager:
             return self._check_replay(stored, digest), False
         live = _Live(stored, task, started=direct)
         self._live[job_id] = live
-        if direct:
+        if direct and self._closing:  # stored as running while the service began to stop
+            live.record.state, live.record.started_at, live.record.attempts = (
+                JobState.QUEUED, None, 0,
+            )  # fmt: skip
+            await self.store.update(live.record)  # queued: the next start runs it
+        elif direct:
             self._dispatch(live)
         else:
             self._pending.append(job_id)

@@ -141,7 +141,11 @@ def job_response(record: JobRecord, status: int = 200, **headers: str) -> Respon
     operation_id="createJob",
     openapi_extra=JOB_BODY,
     responses={
-        202: {"description": "Accepted; the job is stored and queued.", "model": Job},
+        202: {
+            "description": "Accepted; the job is stored, queued or (on a free worker) already "
+            "running.",
+            "model": Job,
+        },
         422: _PROBLEM,
         503: {**_PROBLEM, "description": "QUEUE_FULL: retry after the Retry-After seconds."},
     },
@@ -149,7 +153,8 @@ def job_response(record: JobRecord, status: int = 200, **headers: str) -> Respon
 async def submit_job(
     request: Request, manager: Manager, idempotency_key: IdempotencyKey = None
 ) -> Response:
-    """Store a plan (or MAPF) request as a job and queue it; 202 with the job and its Location."""
+    """Store a plan (or MAPF) request as a job and queue it (or start it, on a free worker); 202
+    with the job and its Location."""
     body = await read_job_request(request)  # the same strict parsers as /v1/plan and /v1/mapf
     record, created = await manager.submit(
         body.model_dump(mode="json"),

@@ -162,9 +162,8 @@ class PostgresJobStore(JobStore, MapStore):
         self._pool: AsyncConnectionPool | None = None
         self._sizes = (min_size, max_size)
         # Writes waiting for the next group commit: (statement, parameters, caller's future);
-        # ``_writing`` while a batch is in flight, ``_writer`` the task draining later ones.
+        # ``_writer`` the task sending them, batch after batch, while there are any.
         self._writes: list[tuple[str, Sequence[Any], asyncio.Future[TupleRow | None]]] = []
-        self._writing = False
         self._writer: asyncio.Task[None] | None = None
 
     @property
@@ -205,7 +204,7 @@ class PostgresJobStore(JobStore, MapStore):
             return len(MIGRATIONS)
 
     async def close(self) -> None:
-        if self._writer is not None:  # let queued writes finish: their callers are waiting
+        while self._writer is not None:  # let queued writes finish: their callers are waiting
             await asyncio.gather(self._writer, return_exceptions=True)
         if self._pool is not None:
             pool, self._pool = self._pool, None
@@ -215,37 +214,27 @@ class PostgresJobStore(JobStore, MapStore):
 
     async def _write(self, sql: str, params: Sequence[Any]) -> TupleRow | None:
         """Run one write statement in the next group commit; its first row (or None), once
-        the transaction holding it is committed. With no batch in flight the caller sends its
-        own write at once (no task); what queues meanwhile goes in a drain task's batches."""
+        the transaction holding it is committed. The batches are sent by one writer task, not
+        by a caller's: a caller that gives up (is cancelled) leaves the others' writes alone
+        (its own, once queued, is still sent)."""
         pool = self.pool  # raises if the store is not open
         future: asyncio.Future[TupleRow | None] = asyncio.get_running_loop().create_future()
         self._writes.append((sql, params, future))
-        if not self._writing:
-            self._writing = True
-            try:
-                await self._round(pool)
-            finally:
-                self._hand_on(pool)
-        return await future
-
-    def _hand_on(self, pool: AsyncConnectionPool) -> None:
-        """After a round: a drain task for what queued meanwhile, or idle."""
-        if self._writes and self._pool is pool:
+        if self._writer is None:
             self._writer = asyncio.create_task(self._drain(pool), name="pg-group-commit")
-        else:
-            self._writing = False
-            self._writer = None
+        return await future
 
     async def _drain(self, pool: AsyncConnectionPool) -> None:
         try:
             while self._writes:
                 await self._round(pool)
         finally:
-            self._writing = False
             self._writer = None
-            if self._writes:  # queued while the last round failed (or the store closed)
-                self._writing = True
-                self._hand_on(pool)
+            if self._writes:  # the writer itself was cancelled (event loop shutting down)
+                left, self._writes = self._writes, []
+                for _, _, future in left:
+                    if not future.done():
+                        future.set_exception(RuntimeError("job store closed"))
 
     async def _round(self, pool: AsyncConnectionPool) -> None:
         """Send what is queued as one batch."""

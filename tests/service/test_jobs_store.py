@@ -189,11 +189,21 @@ def test_postgres_group_commit_isolates_a_failing_write_and_commits_the_rest(
 
         store._together = counting  # type: ignore[method-assign]
         await store.create(job("dup"))
-        calls: list[Awaitable[Any]] = [store.create(job(f"j{i}")) for i in range(20)]
+        seen = psycopg.connect(postgres_url, autocommit=True)
+
+        async def create(record: JobRecord) -> Any:
+            answer = await store.create(record)
+            # committed before its answer arrived: another connection sees the row at once
+            assert seen.execute("SELECT 1 FROM jobs WHERE id = %s", (record.id,)).fetchone()
+            return answer
+
+        calls: list[Awaitable[Any]] = [create(job(f"j{i}")) for i in range(20)]
         calls.insert(7, store.create(job("dup")))  # the id collides: UniqueViolation
-        answers = await asyncio.gather(*calls, return_exceptions=True)
-        with psycopg.connect(postgres_url) as conn:  # committed before any answer arrived
-            assert conn.execute("SELECT count(*) FROM jobs").fetchone() == (21,)
+        try:
+            answers = await asyncio.gather(*calls, return_exceptions=True)
+            assert seen.execute("SELECT count(*) FROM jobs").fetchone() == (21,)
+        finally:
+            seen.close()
         updated = [job(f"j{i}", state=JobState.RUNNING, attempts=1) for i in range(20)]
         assert all(await asyncio.gather(*(store.update(r) for r in updated)))
         assert not await store.update(job("ghost"))  # a fenced-off or missing write: False
@@ -206,3 +216,46 @@ def test_postgres_group_commit_isolates_a_failing_write_and_commits_the_rest(
     got = run(postgres_url, lambda s: s.get("j19"))
     assert got is not None and got.state is JobState.RUNNING and got.attempts == 1
     assert batches and max(batches) > 1  # grouped: some batches held several writes
+
+
+def test_postgres_write_of_a_caller_that_gave_up_is_still_committed(postgres_url: str) -> None:
+    """A cancelled caller (a client that hung up, a job task cancelled at shutdown while its
+    result is written) does not cut its write off midway: the batches are sent by the store's
+    writer task, so the write commits as it would in the SQLite store's thread, and the
+    writes queued beside it are unaffected."""
+    import psycopg
+
+    from service.store.postgres import PostgresJobStore
+
+    async def scenario(store: PostgresJobStore) -> list[Any]:
+        gate = asyncio.Event()
+        alone, together = store._alone, store._together
+
+        async def gated_alone(conn: Any, write: Any) -> None:
+            await gate.wait()
+            await alone(conn, write)
+
+        async def gated_together(conn: Any, batch: list[Any]) -> None:
+            await gate.wait()
+            await together(conn, batch)
+
+        store._alone = gated_alone  # type: ignore[method-assign]
+        store._together = gated_together  # type: ignore[method-assign]
+        first = asyncio.create_task(store.create(job("gave-up")))
+        await asyncio.sleep(0.05)  # its write is at the gate
+        others = [asyncio.create_task(store.create(job(f"o{i}"))) for i in range(5)]
+        await asyncio.sleep(0.05)
+        first.cancel()
+        gate.set()
+        answers = await asyncio.gather(first, *others, return_exceptions=True)
+        await asyncio.sleep(0)
+        while store._writer is not None:
+            await asyncio.sleep(0.01)
+        return answers
+
+    answers = run(postgres_url, scenario)
+    assert isinstance(answers[0], asyncio.CancelledError)
+    assert all(isinstance(a, tuple) and a[1] for a in answers[1:]), answers
+    with psycopg.connect(postgres_url) as conn:
+        ids = {r[0] for r in conn.execute("SELECT id FROM jobs").fetchall()}
+    assert ids == {"gave-up", *(f"o{i}" for i in range(5))}
