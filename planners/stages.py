@@ -52,11 +52,8 @@ def smooth_grid(env: GridEnv, path: np.ndarray) -> np.ndarray:
     pts = np.asarray(path, dtype=float)
     if len(pts) <= 2:
         return pts
-    h = env.shape[0]
-    ox, oy = env.origin
-    u = (pts[:, 0] - ox) / env.resolution
-    v = h - (pts[:, 1] - oy) / env.resolution
-    return np.asarray(pts[_smooth_uv(env.blocked, u, v)])
+    uv = env.to_grid_coords(pts)
+    return np.asarray(pts[_smooth_uv(env.blocked, uv[:, 0].copy(), uv[:, 1].copy())])
 
 
 @njit(cache=True)

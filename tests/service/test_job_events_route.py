@@ -96,6 +96,16 @@ def test_an_unknown_job_is_the_same_404_problem() -> None:
     assert ours.json()["code"] == "NOT_FOUND"
 
 
+def _events_scope() -> dict[str, Any]:
+    """An ASGI scope of ``GET /v1/jobs/j1/events`` (a fresh one per call: apps write to it)."""
+    return {
+        "type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": "GET",
+        "scheme": "http", "path": "/v1/jobs/j1/events", "raw_path": b"/v1/jobs/j1/events",
+        "query_string": b"", "root_path": "", "headers": [(b"host", b"test")],
+        "client": ("127.0.0.1", 1), "server": ("test", 80), "state": {},
+    }  # fmt: skip
+
+
 def _live_stream(raw: bool, monkeypatch: pytest.MonkeyPatch) -> tuple[bytes, list[bytes]]:
     """A running job: nothing for a while (pings), then two progress reports and the final
     state queued at once. Returns the body and the body chunks the app sent."""
@@ -138,12 +148,7 @@ def _live_stream(raw: bool, monkeypatch: pytest.MonkeyPatch) -> tuple[bytes, lis
             if message["type"] == "http.response.body":
                 body.extend(message.get("body", b""))
 
-        scope = {
-            "type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": "GET",
-            "scheme": "http", "path": "/v1/jobs/j1/events", "raw_path": b"/v1/jobs/j1/events",
-            "query_string": b"", "root_path": "", "headers": [(b"host", b"test")],
-            "client": ("127.0.0.1", 1), "server": ("test", 80), "state": {},
-        }  # fmt: skip
+        scope = _events_scope()
         feeder = asyncio.ensure_future(feed())
         await asyncio.wait_for(app(scope, receive, send), 10)
         await feeder
@@ -189,12 +194,7 @@ def test_a_client_that_hangs_up_ends_the_stream_and_unsubscribes() -> None:
         async def send(message: Any) -> None:
             sent.append(message)
 
-        scope = {
-            "type": "http", "asgi": {"version": "3.0"}, "http_version": "1.1", "method": "GET",
-            "scheme": "http", "path": "/v1/jobs/j1/events", "raw_path": b"/v1/jobs/j1/events",
-            "query_string": b"", "root_path": "", "headers": [(b"host", b"test")],
-            "client": ("127.0.0.1", 1), "server": ("test", 80), "state": {},
-        }  # fmt: skip
+        scope = _events_scope()
         await asyncio.wait_for(app(scope, receive, send), 5)  # not waiting for a ping (15 s)
 
     asyncio.run(run())
