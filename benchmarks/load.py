@@ -763,52 +763,52 @@ async def saturated_ms(backend: Any, n: int, in_flight: int, offset: int) -> flo
     return 1000 * (time.perf_counter() - t0) / n
 
 
-async def set_stream_intervals(dask: Any, intervals: tuple[float, float, float, float]) -> None:
-    """The ``BatchedSend`` intervals of a ``DaskBackend`` on an in-process cluster: client →
-    scheduler, scheduler → workers, scheduler → clients, workers → scheduler (seconds)."""
-    client, scheduler = dask.client, dask._cluster.scheduler
-    client.scheduler_comm.interval = intervals[0]
-    for stream in scheduler.stream_comms.values():
-        stream.interval = intervals[1]
-    for stream in scheduler.client_comms.values():
-        stream.interval = intervals[2]
+def scheduled_plan(task: Any) -> Any:
+    """The tiny task as an ordinary Dask task (``dask_overhead``'s scheduler row)."""
+    from planners.problem import Budget
+    from service.worker import plan_task
 
-    def on_worker(dask_worker: Any, interval: float = intervals[3]) -> None:
-        dask_worker.batched_stream.interval = interval
+    return plan_task(task, Budget(task.time_limit_s))
 
-    await client.run(on_worker)
+
+class _Scheduled:
+    """A Dask task per plan, through the scheduler (client → scheduler → worker → scheduler →
+    client): what ``DaskBackend`` avoids by calling the worker directly."""
+
+    def __init__(self, dask: Any) -> None:
+        self.client = dask.client
+
+    async def run(self, task: Any) -> Any:
+        future = self.client.submit(scheduled_plan, task, pure=False)
+        try:
+            return await future
+        finally:
+            future.release()
 
 
 async def dask_overhead(total: int, workers: int, slices: int = 6) -> tuple[float, float]:
-    """Print the per-task latencies of ``LocalBackend`` and ``DaskBackend`` (interleaved), the
-    latter also with ``distributed``'s own stream intervals (10 / 5 / 2 / 2 ms, what the backend
-    shortens to 0.5 ms: before/after in one run); returns Dask's overhead over the local pool
-    (one at a time, saturated), in ms."""
+    """Print the per-task latencies of ``LocalBackend`` and ``DaskBackend`` (interleaved), and
+    of the same task as an ordinary Dask task through the scheduler (the path the backend does
+    not take); returns Dask's overhead over the local pool (one at a time, saturated), in ms."""
     from service.backends.dask import DaskBackend
-    from service.backends.dask_streams import STREAM_INTERVAL_S
     from service.backends.local import LocalBackend
 
     local, dask = LocalBackend(workers), DaskBackend(workers)
     await local.start()
     await dask.start()
-    ours = (STREAM_INTERVAL_S,) * 4
-    theirs = (0.010, 0.005, 0.002, 0.002)
-    variants = {"local": (local, None), "dask": (dask, ours), "dask-10/5/2/2ms": (dask, theirs)}
+    variants = {"local": local, "dask": dask, "dask task (scheduler)": _Scheduled(dask)}
     try:
         inproc = []
         for _ in range(200):
             t0 = time.perf_counter()
             run("astar", tiny_task(0).problem, {}, seed=1)
             inproc.append(1000 * (time.perf_counter() - t0))
-        await one_at_a_time_ms(dask, 20, 900_000)  # the workers' first tasks
-        await one_at_a_time_ms(local, 20, 900_000)
+        for backend in variants.values():  # the workers' first tasks
+            await one_at_a_time_ms(backend, 20, 900_000)
         one: dict[str, list[float]] = {name: [] for name in variants}
         sat: dict[str, list[float]] = {name: [] for name in variants}
         for k in range(slices):
-            for name, (backend, intervals) in variants.items():
-                if intervals is not None:
-                    await set_stream_intervals(backend, intervals)
-                    await one_at_a_time_ms(backend, 2, 20_000 * k + 9000)  # settled
+            for name, backend in variants.items():
                 one[name] += await one_at_a_time_ms(backend, total // slices, 20_000 * k)
                 sat[name].append(await saturated_ms(backend, total // slices, 8, 20_000 * k))
     finally:
@@ -822,101 +822,18 @@ async def dask_overhead(total: int, workers: int, slices: int = 6) -> tuple[floa
     med = {name: statistics.median(xs) for name, xs in one.items()}
     for name, xs in one.items():
         p99 = sorted(xs)[int(0.99 * len(xs)) - 1]
-        print(f"  one at a time  {name:<20} median {med[name]:.3f} ms  p99 {p99:.3f} ms")
+        print(f"  one at a time  {name:<22} median {med[name]:.3f} ms  p99 {p99:.3f} ms")
     wall = {name: statistics.median(xs) for name, xs in sat.items()}
     for name in sat:
-        print(f"  8 in flight    {name:<20} wall per task {wall[name]:.3f} ms")
+        print(f"  8 in flight    {name:<22} wall per task {wall[name]:.3f} ms")
     latency, saturated = med["dask"] - med["local"], wall["dask"] - wall["local"]
+    via = "dask task (scheduler)"
     print(
         f"  overhead (Dask - local): one at a time {latency:.2f} ms, at saturation "
-        f"{saturated:.2f} ms wall per task ({workers * saturated:.2f} ms of worker time); "
-        f"with distributed's intervals (10/5/2/2 ms): "
-        f"{med['dask-10/5/2/2ms'] - med['local']:.2f} ms, "
-        f"{wall['dask-10/5/2/2ms'] - wall['local']:.2f} ms"
+        f"{saturated:.2f} ms wall per task; as a task through the scheduler: "
+        f"{med[via] - med['local']:.2f} ms, {wall[via] - wall['local']:.2f} ms"
     )
     return latency, saturated
-
-
-class _WorkerHops:
-    """Worker plugin of ``dask_hops``: when each task key reached each worker state."""
-
-    name = "load-hops"
-
-    def setup(self, worker: Any) -> None:
-        self.times: dict[str, dict[str, float]] = {}
-        worker.load_hops = self.times
-
-    def transition(self, key: Any, start: str, finish: str, **kwargs: Any) -> None:
-        if isinstance(key, str) and key.startswith("plan-"):
-            self.times.setdefault(key, {})[f"worker {start}>{finish}"] = time.time()
-
-
-async def dask_hops(total: int, workers: int) -> dict[str, float]:
-    """Where one task at a time spends its time on Dask: the median time (ms after
-    ``Client.submit``) at which the tiny A* task reaches each step – the scheduler's
-    ``update_graph`` and transitions (in this process), the worker's transitions (its own
-    process, same clock), the result pushed back to the client (``DaskBackend._on_result``).
-    Printed and returned."""
-    from distributed.diagnostics.plugin import SchedulerPlugin, WorkerPlugin
-
-    from service.backends.dask import DaskBackend
-    from service.backends.dask_worker import RESULT_TOPIC
-
-    marks: dict[str, dict[str, float]] = {}
-
-    def mark(key: Any, name: str) -> None:
-        if isinstance(key, str) and key.startswith("plan-"):
-            marks.setdefault(key, {})[name] = time.time()
-
-    class SchedulerHops(SchedulerPlugin):  # type: ignore[misc]
-        name = "load-hops"
-
-        def update_graph(self, scheduler: Any, *, keys: Any = (), **kwargs: Any) -> None:
-            for key in keys:
-                mark(key, "scheduler update_graph done")
-
-        def transition(self, key: Any, start: str, finish: str, *args: Any, **kw: Any) -> None:
-            mark(key, f"scheduler {start}>{finish}")
-
-    worker_plugin = type("WorkerHops", (_WorkerHops, WorkerPlugin), {})
-    dask = DaskBackend(workers)
-    await dask.start()
-    try:
-        dask._cluster.scheduler.add_plugin(SchedulerHops())
-        await dask.client.register_plugin(worker_plugin())
-        client, submit, on_result = dask.client, dask.client.submit, dask._on_result
-
-        def marked_submit(*args: Any, key: str, **kwargs: Any) -> Any:
-            mark(key, "client submit")
-            return submit(*args, key=key, **kwargs)
-
-        def marked_result(event: tuple[float, dict[str, Any]]) -> None:
-            mark(str(event[1].get("key")), "client result pushed")
-            on_result(event)
-
-        client.submit = marked_submit
-        client.unsubscribe_topic(RESULT_TOPIC)
-        client.subscribe_topic(RESULT_TOPIC, marked_result)
-        await one_at_a_time_ms(dask, 20, 900_000)
-        marks.clear()
-        latency = await one_at_a_time_ms(dask, total, 0)
-        await asyncio.sleep(0.5)
-        seen = await client.run(lambda dask_worker: dask_worker.load_hops)
-    finally:
-        await dask.close()
-    steps: dict[str, list[float]] = {}
-    for key, own in marks.items():
-        if "client submit" not in own:
-            continue
-        merged = {**own, **{n: t for w in seen.values() for n, t in w.get(key, {}).items()}}
-        for name, at in merged.items():
-            steps.setdefault(name, []).append(1000 * (at - own["client submit"]))
-    medians = {n: statistics.median(xs) for n, xs in steps.items() if len(xs) >= total // 2}
-    head = f"Dask hops, one tiny A* task at a time ({total} tasks, {workers} workers)"
-    print(f"{head}: median latency {statistics.median(latency):.3f} ms; ms after Client.submit:")
-    for name, at in sorted(medians.items(), key=lambda item: item[1]):
-        print(f"  {at:8.3f}  {name}")
-    return medians
 
 
 def parse_list(text: str, allowed: Sequence[str]) -> list[str]:

@@ -5,25 +5,31 @@ Same contract as ``LocalBackend`` (the job manager and ``POST /v1/plan`` cannot 
 - Cluster: with no scheduler address an in-process ``distributed.LocalCluster`` (one process per
   worker, one thread each, nannies restart dead workers); with ``PLANNER_DASK_SCHEDULER`` the
   client connects to that scheduler and its workers (started with ``python -m
-  service.dask_worker``, see the README).
-- Warm-up: the ``WarmUp`` worker plugin compiles every numba kernel on every worker, including
-  workers that join or restart later.
-- Progress: workers ``log_event`` batches on one topic; the client's topic handler runs on the
-  event loop and calls each task's listener once per iteration.
-- Results: a worker pushes a result of up to 64 KiB (pickled) on a second topic and the task
-  returns None, so a task costs no gather round trip (client → scheduler → worker and back);
-  a larger result is gathered as usual. The client waits for whichever comes first: the
-  pushed result, or the future's end (a failure, or a result too large to push).
-- Cancel: a ``distributed.Event`` per submission (polled by the worker's budget).
-- Hard cap: ``reap`` sets the event, waits the grace period, then restarts the worker still
-  processing the task (``Client.restart_workers``); the task fails as lost.
+  service.dask_cluster worker``, see the README). The API must reach the workers' addresses.
+- Calls: a plan is one request to the ``RUN_HANDLER`` of a worker this backend picks (the
+  least busy one the scheduler lists), on the client's connection pool, answered on the same
+  connection – the way ``distributed``'s actors call their worker. A task through the
+  scheduler costs four more hand-overs between processes and threads (client → scheduler →
+  worker → scheduler → client): ~4 ms per plan on 2 cores against ~1 ms this way
+  (``benchmarks/load.py``'s ``dask_overhead``). The scheduler keeps the cluster: membership,
+  restarts, plugins, the progress events and the cancel flags.
+- Warm-up: the ``WarmUp`` worker plugin installs the handler and compiles every numba kernel
+  on every worker, including workers that join or restart later.
+- Progress: workers ``log_event`` numbered batches on one topic; the client's topic handler
+  runs on the event loop and calls each task's listener once per iteration. The answer says how
+  many batches were sent and the call waits (at most ``PROGRESS_WAIT_S``) until all of them
+  have arrived, so every progress event comes before the result.
+- Cancel: a ``distributed.Event`` per call (polled by the worker's budget).
+- Hard cap: ``reap`` sets the event, waits the grace period, then restarts the worker running
+  the call (``Client.restart_workers``); the call fails as lost.
 - Streams: ``distributed`` batches each stream's messages with a hard-coded interval (10 ms
   client → scheduler, 5 ms scheduler → worker); ``dask_streams`` shortens them to 0.5 ms on the
   client, the scheduler (a scheduler plugin) and the workers (the warm-up plugin).
-- Crash triage: the scheduler runs with ``allowed-failures = 0``, so a task whose worker dies
-  fails at once with ``KilledWorker`` → ``WorkerLost(suspect=True)``; tasks on other workers are
-  untouched. The job manager retries it (a fresh key) and fails it with ``WORKER_LOST`` after
-  the second death, as with the local pool.
+- Crash triage: a worker that dies during a call closes its connection, and the call fails at
+  once with ``WorkerLost(suspect=True)``; calls on other workers are untouched. The job manager
+  retries it (a fresh key) and fails it with ``WORKER_LOST`` after the second death, as with the
+  local pool. A worker that cannot be reached before the call was sent is skipped (the plan
+  never started) and the call goes to another worker.
 """
 
 from __future__ import annotations
@@ -32,7 +38,6 @@ import asyncio
 import contextlib
 import logging
 import os
-import pickle
 import time
 import uuid
 from collections.abc import Callable
@@ -41,19 +46,17 @@ from typing import Any, cast
 
 import dask
 from distributed import Client, Event, LocalCluster
-from distributed.client import FutureCancelledError
-from distributed.client import _wait as settled  # what distributed.wait awaits, our client's
-from distributed.scheduler import KilledWorker
+from distributed.core import send_recv
+from distributed.protocol.serialize import to_serialize
 
 from planners.problem import PlanResult, Progress
 from service.backends import with_map_on_miss
 from service.backends.dask_streams import StreamIntervals, shorten
 from service.backends.dask_worker import (
     PROGRESS_TOPIC,
-    RESULT_TOPIC,
+    RUN_HANDLER,
     WarmUp,
     cancel_event_name,
-    execute,
 )
 from service.backends.local import WorkerLost
 from service.worker import Task
@@ -64,10 +67,13 @@ DASK_CONFIG = {
     "distributed.scheduler.allowed-failures": 0,  # a task that kills its worker fails at once
     "distributed.worker.daemon": False,  # workers' own processes (none here) may fork
     "distributed.admin.tick.limit": "30s",  # a long numba call does not warn every 3 s
-    # the scheduler keeps this many events per topic (and streams as many recent batches):
-    # pushed results are up to 64 KiB each (dask_worker.PUSH_MAX_BYTES)
+    # the scheduler keeps this many events per topic (and streams as many recent batches)
     "distributed.admin.low-level-log-length": 64,
 }
+CONNECT_TIMEOUT_S = 3.0  # a worker that does not accept a connection this long is skipped
+PROGRESS_WAIT_S = 1.0  # the longest a finished call waits for its last progress batches
+NO_WORKER_POLL_S = 0.05  # how often a call with no worker to go to looks again
+GONE_S = 30.0  # the longest a dead worker's address is skipped while the scheduler lists it
 
 
 class DaskBackend:
@@ -77,11 +83,18 @@ class DaskBackend:
         self.warm = warm
         self._cluster: Any = None  # LocalCluster (distributed's API is mostly unannotated)
         self._client: Any = None  # Client
-        self._keys: dict[str, str] = {}  # task_id → key of its newest submission
+        self._keys: dict[str, str] = {}  # task_id → key of its newest call
         self._listeners: dict[str, Callable[[Progress], None]] = {}
-        self._pushed: dict[str, asyncio.Future[bytes]] = {}  # key → its pushed result
+        self._where: dict[str, str] = {}  # key → address of the worker running the call
+        self._busy: dict[str, int] = {}  # worker address → calls in flight there
+        self._arrived: dict[str, int] = {}  # key → progress batches received
+        self._waiting: dict[str, tuple[int, asyncio.Future[None]]] = {}  # key → (wanted, done)
         self._pids: dict[str, int] = {}  # task_id → worker process running it (reported)
         self._workers: dict[str, int] = {}  # worker address → pid (refreshed every second)
+        self._gone: dict[str, float] = {}  # address of a dead worker → until when it is skipped
+        self._reaped: set[str] = set()  # keys of calls whose worker ``reap`` restarted
+        self._calls = 0  # round robin among idle workers
+        self._freed = asyncio.Event()  # set whenever a call ends
         self._watch: asyncio.Task[None] | None = None
         self._reapers: set[asyncio.Task[bool]] = set()
         self._closed = False
@@ -122,7 +135,6 @@ class DaskBackend:
         await self._client.register_plugin(WarmUp(self.warm))
         await self._client.wait_for_workers(1 if self.scheduler else self.workers)
         self._client.subscribe_topic(PROGRESS_TOPIC, self._on_event)
-        self._client.subscribe_topic(RESULT_TOPIC, self._on_result)
         await self._refresh_workers()
         self._watch = asyncio.get_running_loop().create_task(self._watch_workers())
 
@@ -138,9 +150,8 @@ class DaskBackend:
             for key in list(self._keys.values()):
                 with contextlib.suppress(Exception):
                     await Event(cancel_event_name(key), client=client).set()
-            for topic in (PROGRESS_TOPIC, RESULT_TOPIC):
-                with contextlib.suppress(Exception):
-                    client.unsubscribe_topic(topic)
+            with contextlib.suppress(Exception):
+                client.unsubscribe_topic(PROGRESS_TOPIC)
             await client.close()
         cluster, self._cluster = self._cluster, None
         if cluster is not None:
@@ -165,43 +176,94 @@ class DaskBackend:
     async def _run_once(
         self, task: Task, on_progress: Callable[[Progress], None] | None
     ) -> PlanResult:
-        client = self.client
         key = f"plan-{task.task_id}-{uuid.uuid4().hex[:12]}"
         self._keys[task.task_id] = key
         if on_progress is not None:
             self._listeners[task.task_id] = on_progress
         submitted = replace(task, progress=on_progress is not None)
-        pushed: asyncio.Future[bytes] = asyncio.get_running_loop().create_future()
-        self._pushed[key] = pushed
-        future = client.submit(execute, submitted, key, True, key=key, pure=False, retries=0)
-        done = asyncio.ensure_future(settled(future))
+        self._arrived[key] = 0
         try:
-            # The pushed result (on the worker's stream, ahead of the task's end) or, for a
-            # failure or a result too large to push, the future's end.
-            await asyncio.wait({pushed, done}, return_when=asyncio.FIRST_COMPLETED)
-            if pushed.done():
-                return cast(PlanResult, pickle.loads(pushed.result()))
-            result: PlanResult | None = await future  # raises the task's exception
-            if result is None:  # pushed, but the event did not arrive (cannot happen)
-                raise WorkerLost("the task's result was lost on the cluster", suspect=False)
-            return result
-        except KilledWorker as exc:
-            raise WorkerLost("the Dask worker running this task died") from exc
-        except FutureCancelledError as exc:
-            raise WorkerLost("the task was cancelled on the cluster", suspect=False) from exc
-        except asyncio.CancelledError:  # the caller gave up: stop the planner, drop the task
-            asyncio.ensure_future(self._abandon(client, key, future))
+            answer = await self._call(key, submitted)
+            if answer.get("batches", 0) > self._arrived.get(key, 0):
+                await self._progress_arrived(key, int(answer["batches"]))
+            if answer["status"] != "OK":
+                raise answer["exception"]  # the planner's own error, unchanged
+            return cast(PlanResult, answer["result"])
+        except asyncio.CancelledError:  # the caller gave up: stop the planner
+            asyncio.ensure_future(self._abandon(key))
             raise
         finally:
-            done.cancel()
-            if done.done() and not done.cancelled():
-                done.exception()  # retrieved (a cancelled future raises FuturesCancelledError)
-            self._pushed.pop(key, None)
+            self._where.pop(key, None)
+            self._reaped.discard(key)
+            self._arrived.pop(key, None)
+            self._waiting.pop(key, None)
             if self._keys.get(task.task_id) == key:
                 del self._keys[task.task_id]
                 self._listeners.pop(task.task_id, None)
                 self._pids.pop(task.task_id, None)
-            future.release()
+
+    async def _call(self, key: str, task: Task) -> dict[str, Any]:
+        """One plan on one worker: the handler's answer. A worker that cannot be reached is
+        left out and the next one tried; one that dies during the call raises ``WorkerLost``."""
+        pool = self.client.rpc
+        while True:
+            address = await self._pick()
+            self._where[key] = address
+            self._busy[address] = self._busy.get(address, 0) + 1
+            try:
+                try:
+                    comm = await pool.connect(address, timeout=CONNECT_TIMEOUT_S)
+                except OSError:
+                    log.warning("Dask worker %s cannot be reached; trying another", address)
+                    self._lost(address)
+                    continue
+                try:
+                    answer = await send_recv(comm, op=RUN_HANDLER, task=to_serialize(task), key=key)
+                except OSError as exc:
+                    self._lost(address)
+                    raise WorkerLost("the Dask worker running this task died") from exc
+                finally:
+                    pool.reuse(address, comm)
+            finally:
+                self._busy[address] -= 1
+                self._freed.set()
+            if key in self._reaped:  # its worker was restarted while it ran: its answer is moot
+                raise WorkerLost("the Dask worker running this task was restarted")
+            if isinstance(answer, dict) and "status" in answer:
+                return answer
+            # no handler yet (a worker still setting up its plugins): the plan did not start
+            await asyncio.sleep(NO_WORKER_POLL_S)
+
+    async def _pick(self) -> str:
+        """The address of an idle live worker (round robin among them); waits, first come
+        first served, while every worker is busy or there is none – like the local pool, a
+        plan goes to the first worker that is free, never into a busy worker's queue."""
+        while True:
+            idle = sorted(a for a in self._workers if a not in self._gone and not self._busy.get(a))
+            if idle:
+                self._calls += 1
+                return idle[self._calls % len(idle)]
+            if self._closed:
+                raise RuntimeError("the Dask backend is not running")
+            self._freed.clear()
+            with contextlib.suppress(TimeoutError):
+                await asyncio.wait_for(self._freed.wait(), NO_WORKER_POLL_S)
+
+    def _lost(self, address: str) -> None:
+        """Route no more calls to ``address``: until the scheduler lists it no more, or for
+        ``GONE_S`` (a worker restarted on a fixed port comes back under the same address)."""
+        self._gone[address] = time.monotonic() + GONE_S
+
+    async def _progress_arrived(self, key: str, wanted: int) -> None:
+        """Wait (at most ``PROGRESS_WAIT_S``) until ``wanted`` progress batches of ``key`` have
+        been delivered: they travel through the scheduler, the answer does not."""
+        done = asyncio.get_running_loop().create_future()
+        self._waiting[key] = (wanted, done)
+        try:
+            await asyncio.wait_for(done, PROGRESS_WAIT_S)
+        except TimeoutError:
+            log.warning("the last progress of %s did not arrive within %g s", key,
+                        PROGRESS_WAIT_S)  # fmt: skip
 
     @property
     def pids(self) -> list[int]:
@@ -212,11 +274,9 @@ class DaskBackend:
         """The worker process running ``task_id``, once its task has reported in."""
         return self._pids.get(task_id)
 
-    @staticmethod
-    async def _abandon(client: Any, key: str, future: Any) -> None:
+    async def _abandon(self, key: str) -> None:
         with contextlib.suppress(Exception):
-            await Event(cancel_event_name(key), client=client).set()
-            await future.cancel()
+            await Event(cancel_event_name(key), client=self.client).set()
 
     def cancel(self, task_id: str) -> None:
         """Set the task's cancel event (no-op for unknown or finished tasks)."""
@@ -235,7 +295,7 @@ class DaskBackend:
 
     async def reap(self, task_id: str, grace_s: float) -> bool:
         """Stop a task past its hard cap: set its cancel event, wait ``grace_s``, then restart
-        the worker still processing it. True if a worker was restarted."""
+        the worker still running it. True if a worker was restarted."""
         key = self._keys.get(task_id)
         if key is None:
             return False
@@ -243,19 +303,18 @@ class DaskBackend:
         deadline = time.monotonic() + grace_s
         while self._keys.get(task_id) == key and time.monotonic() < deadline:
             await asyncio.sleep(0.05)
-        if self._keys.get(task_id) != key or self._closed:
-            return False
-        processing: dict[str, Any] = await self.client.processing()
-        holders = [address for address, keys in processing.items() if key in keys]
-        if not holders:
+        address = self._where.get(key)
+        if self._keys.get(task_id) != key or self._closed or address is None:
             return False
         log.warning(
             "task %s ignored its stop flag for %g s; restarting worker %s",
             task_id,
             grace_s,
-            holders,
+            address,
         )
-        await self.client.restart_workers(holders, raise_for_error=False)
+        self._lost(address)
+        self._reaped.update(k for k, a in self._where.items() if a == address)
+        await self.client.restart_workers([address], raise_for_error=False)
         return True
 
     # -- internals ------------------------------------------------------------------------
@@ -264,12 +323,15 @@ class DaskBackend:
         shorten(self.client.scheduler_comm)  # a reconnected client has a new stream
         identity = await self.client.scheduler.identity(n_workers=-1)
         addresses = set(identity.get("workers", {}))
+        now = time.monotonic()
+        self._gone = {a: t for a, t in self._gone.items() if a in addresses and t > now}
         known = {a: pid for a, pid in self._workers.items() if a in addresses}
-        new = sorted(addresses - set(known))
+        new = sorted(addresses - set(known) - set(self._gone))
         if new:  # a worker joined (or restarted): ask it for its pid, once
             pids = await asyncio.wait_for(self.client.run(os.getpid, workers=new), 10)
             known.update({a: int(pid) for a, pid in pids.items()})
         self._workers = known
+        self._busy = {a: n for a, n in self._busy.items() if n or a in known}
 
     async def _watch_workers(self) -> None:
         while not self._closed:
@@ -279,24 +341,22 @@ class DaskBackend:
             except Exception:  # the scheduler is away: not healthy until it answers again
                 self._workers = {}
 
-    def _on_result(self, event: tuple[float, dict[str, Any]]) -> None:
-        _, message = event
-        waiter = self._pushed.get(str(message.get("key")))
-        if waiter is not None and not waiter.done():
-            waiter.set_result(message["result"])
-
     def _on_event(self, event: tuple[float, dict[str, Any]]) -> None:
         _, message = event
-        task_id = str(message.get("task"))
-        if self._keys.get(task_id) != message.get("key"):
-            return  # finished, or an older submission of a retried task
+        task_id, key = str(message.get("task")), message.get("key")
+        if self._keys.get(task_id) != key:
+            return  # finished, or an older call of a retried task
+        key = str(key)
+        self._arrived[key] = arrived = self._arrived.get(key, 0) + 1
         if message.get("pid"):
             self._pids[task_id] = int(message["pid"])
         listener = self._listeners.get(task_id)
-        if listener is None:
-            return
-        try:
-            for fields in message.get("batch", ()):
-                listener(Progress(*fields))
-        except Exception:
-            log.exception("progress listener of task %s failed", task_id)
+        if listener is not None:
+            try:
+                for fields in message.get("batch", ()):
+                    listener(Progress(*fields))
+            except Exception:
+                log.exception("progress listener of task %s failed", task_id)
+        wanted, done = self._waiting.get(key, (0, None))
+        if done is not None and arrived >= wanted and not done.done():
+            done.set_result(None)

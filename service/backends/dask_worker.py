@@ -1,16 +1,19 @@
-"""What runs on a Dask worker: the worker plugin that warms numba, and the task function.
+"""What runs on a Dask worker: the worker plugin that warms numba and installs the planning
+handler, and the handler itself.
 
-Imported by the workers (tasks refer to ``execute`` by module path), so it imports only
+Imported by the workers (the plugin refers to it by module path), so it imports only
 ``planners``, ``service.worker`` (stdlib + planners) and ``distributed``.
 
-- Cancel: a ``distributed.Event`` named after the task's key; the budget's stop check asks the
+- Calls: the API calls ``RUN_HANDLER`` on the worker it chose, directly (one request, one
+  answer on a pooled connection; ``DaskBackend``), as ``distributed``'s actors do – not through
+  the scheduler, which would add four hand-overs between processes and threads per plan. The
+  handler runs the plan on the worker's executor thread (one per worker) and answers
+  ``{"status": "OK", "result": …, "batches": n}`` or ``{"status": "error", "exception": …}``.
+- Cancel: a ``distributed.Event`` named after the call's key; the budget's stop check asks the
   scheduler at most every ``CANCEL_POLL_S`` (one RPC), so a cancel lands within that time.
-- Result: pickled and sent to the client with ``Worker.log_event`` on ``RESULT_TOPIC`` (the
-  task then returns None), so the client needs no gather round trip (client → scheduler →
-  worker and back) per task; a result larger than ``PUSH_MAX_BYTES`` is returned as usual.
-- Progress: batches of ``Progress`` field tuples sent with
-  ``Worker.log_event`` on the task's topic's shared channel, at most one per
-  ``PROGRESS_INTERVAL_S``; the client subscribes to the topic (``Client.subscribe_topic``).
+- Progress: batches of ``Progress`` field tuples sent with ``Worker.log_event`` on
+  ``PROGRESS_TOPIC``, at most one per ``PROGRESS_INTERVAL_S``, numbered (``seq``); the answer
+  says how many were sent, so the client delivers every batch before the result.
 """
 
 from __future__ import annotations
@@ -18,12 +21,12 @@ from __future__ import annotations
 import asyncio
 import dataclasses
 import os
-import pickle
 import time
 from typing import Any
 
-from distributed import Event, get_worker
+from distributed import Event
 from distributed.diagnostics.plugin import WorkerPlugin
+from distributed.protocol.serialize import to_serialize
 
 from planners.problem import Budget
 from planners.runner import warm_up
@@ -31,20 +34,33 @@ from service.backends.dask_streams import shorten
 from service.worker import PROGRESS_INTERVAL_S, AnyResult, AnyTask, plan_task
 
 PROGRESS_TOPIC = "planner-progress"
-RESULT_TOPIC = "planner-result"
+RUN_HANDLER = "planner_run"
 CANCEL_POLL_S = 0.1
-# Results up to this size travel on the worker's stream; the scheduler keeps the last
-# ``distributed.admin.low-level-log-length`` events of a topic (set low in DASK_CONFIG).
-PUSH_MAX_BYTES = 64 * 1024
 
 
 def cancel_event_name(key: str) -> str:
     return f"planner-cancel-{key}"
 
 
+def install(worker: Any) -> None:
+    """Give ``worker`` the planning handler (idempotent)."""
+
+    async def handler(task: AnyTask, key: str) -> dict[str, Any]:
+        loop = asyncio.get_running_loop()
+        sent = [0]
+        try:
+            result = await loop.run_in_executor(worker.executor, execute, worker, task, key, sent)
+        except Exception as exc:  # the planner's own errors (InvalidInput, MapMissing, …)
+            return {"status": "error", "exception": to_serialize(exc), "batches": sent[0]}
+        return {"status": "OK", "result": to_serialize(result), "batches": sent[0]}
+
+    worker.handlers[RUN_HANDLER] = handler
+
+
 class WarmUp(WorkerPlugin):
-    """Compile (load from cache) every numba kernel when a worker starts, before any task, and
-    shorten the worker's stream interval (``dask_streams``)."""
+    """On every worker, including ones that join or restart later: install the planning
+    handler, shorten the worker's stream interval (``dask_streams``) and compile (load from
+    cache) every numba kernel."""
 
     name = "planner-warm-up"
 
@@ -52,16 +68,15 @@ class WarmUp(WorkerPlugin):
         self.warm = warm
 
     async def setup(self, worker: Any) -> None:
+        install(worker)
         shorten(worker.batched_stream)  # the worker's stream to the scheduler: 2 ms → 0.5 ms
         if self.warm:  # in a thread: the worker's event loop keeps sending heartbeats
             await asyncio.to_thread(warm_up)
 
 
-def execute(task: AnyTask, key: str, push: bool = False) -> AnyResult | None:
-    """Plan ``task`` under its budget on this worker (the Dask twin of ``service.worker``).
-    With ``push``, a result of at most ``PUSH_MAX_BYTES`` pickled is sent on ``RESULT_TOPIC``
-    (after the last progress batch, before the task ends) and None is returned."""
-    worker = get_worker()
+def execute(worker: Any, task: AnyTask, key: str, sent: list[int]) -> AnyResult:
+    """Plan ``task`` under its budget on ``worker`` (the Dask twin of ``service.worker``);
+    ``sent[0]`` counts the progress batches sent (the last one before this returns)."""
     event = Event(cancel_event_name(key), client=worker.client)
     checked = [time.monotonic(), False]  # last poll time, last answer (first poll after 100 ms:
     # a short task never pays a scheduler round trip for its cancel flag)
@@ -76,11 +91,15 @@ def execute(task: AnyTask, key: str, push: bool = False) -> AnyResult | None:
     batch: list[list[Any]] = []
     last = [-PROGRESS_INTERVAL_S]
 
+    def send(message: dict[str, Any]) -> None:
+        sent[0] += 1
+        worker.log_event(PROGRESS_TOPIC, {"task": task.task_id, "key": key, "seq": sent[0],
+                                          "pid": os.getpid(), **message})  # fmt: skip
+
     def flush() -> None:
         if batch:
             # A copy: log_event serialises on the worker's event loop, later, from this thread.
-            message = {"task": task.task_id, "key": key, "pid": os.getpid(), "batch": batch[:]}
-            worker.log_event(PROGRESS_TOPIC, message)
+            send({"batch": batch[:]})
             batch.clear()
 
     def progress(p: Any) -> None:
@@ -92,20 +111,16 @@ def execute(task: AnyTask, key: str, push: bool = False) -> AnyResult | None:
 
     budget = Budget(task.time_limit_s, stop=stop, progress=progress if task.progress else None)
     if task.progress:  # who runs it, at once (crash triage and tests find the process)
-        worker.log_event(PROGRESS_TOPIC, {"task": task.task_id, "key": key, "pid": os.getpid()})
+        send({})
     try:
-        result = plan_task(task, budget)
+        return plan_task(task, budget)
     finally:
         flush()
-    if push:
-        data = pickle.dumps(result, protocol=pickle.HIGHEST_PROTOCOL)
-        if len(data) <= PUSH_MAX_BYTES:
-            worker.log_event(RESULT_TOPIC, {"key": key, "result": data})
-            return None
-    return result
 
 
 def dask_setup(worker: Any) -> None:
-    """``dask worker --preload service.backends.dask_worker``: warm numba before the worker
-    joins (the ``WarmUp`` plugin the API registers would do it on joining, too)."""
+    """``dask worker --preload service.backends.dask_worker``: install the handler and warm
+    numba before the worker joins (the ``WarmUp`` plugin the API registers would do both on
+    joining, too)."""
+    install(worker)
     warm_up()

@@ -16,7 +16,7 @@ import pytest
 
 from planners.grid import GridEnv
 from planners.problem import Problem, Progress, Status
-from service.backends.dask import DaskBackend
+from service.backends.dask import CONNECT_TIMEOUT_S, DaskBackend
 from service.backends.local import WorkerLost
 from tests.service.test_backend import OPEN_GRID, Loop, long_task, task
 
@@ -92,6 +92,36 @@ def test_a_planner_that_ignores_its_stop_flag_is_reaped(
     assert not loop.run(backend.reap("no-such-task", grace_s=0.0))
 
 
+def test_every_progress_event_arrives_before_the_result(loop: Loop, backend: DaskBackend) -> None:
+    """The answer comes straight from the worker, the progress batches through the scheduler:
+    the call waits for every batch the answer counts, so the listener has seen each iteration
+    (in order) when the result is returned."""
+    for i in range(3):
+        seen: list[Progress] = []
+        t = task("aco", Problem(OPEN_GRID, (0.5, 0.5), (9.5, 9.5)),
+                 params={"ants": 10, "iterations": 150}, seed=i)  # fmt: skip
+        result = loop.run(backend.run(t, on_progress=seen.append), timeout=60)
+        assert result.status is Status.SOLVED
+        assert [p.iteration for p in seen] == list(range(1, 151))
+
+
+def test_a_worker_that_cannot_be_reached_is_skipped(loop: Loop, backend: DaskBackend) -> None:
+    """A worker the backend still lists but that does not accept a connection (it died while
+    idle): the plan, which never started there, goes to a live worker instead."""
+    dead = "tcp://127.0.0.1:1"  # nothing listens on port 1
+
+    async def plan_with_a_dead_worker_listed() -> tuple[object, float]:
+        backend._workers = {dead: 0}  # the only worker the next call can pick
+        t0 = time.monotonic()
+        result = await backend.run(task("astar", Problem(OPEN_GRID, (0.5, 0.5), (9.5, 9.5))))
+        return result, time.monotonic() - t0
+
+    result, took = loop.run(plan_with_a_dead_worker_listed(), timeout=60)
+    assert getattr(result, "status", None) is Status.SOLVED
+    assert took >= CONNECT_TIMEOUT_S * 0.9  # it did try the dead address first
+    assert dead not in backend._workers  # the scheduler's list replaced it
+
+
 def test_the_documented_commands_make_a_cluster_the_backend_plans_on(loop: Loop) -> None:
     """``python -m service.dask_cluster scheduler`` and ``… worker tcp://…`` (the README's
     topology), then ``DaskBackend(scheduler=…)``: a plan with progress, and a task that kills
@@ -115,11 +145,9 @@ def test_the_documented_commands_make_a_cluster_the_backend_plans_on(loop: Loop)
                  params={"ants": 20, "iterations": 400})  # fmt: skip
         result = loop.run(remote.run(t, on_progress=seen.append), timeout=60)
         assert result.status is Status.SOLVED, result
-        # Live progress is best effort: events travel through the scheduler, apart from the
-        # answer, so the last ones may arrive after it (the result has the whole history).
-        iterations = [p.iteration for p in seen]
-        assert iterations and iterations == sorted(set(iterations)), iterations
-        assert set(iterations) <= set(range(1, 401))
+        # Progress travels through the scheduler, the answer straight from the worker; the
+        # call waits for the batches the answer counts, so none arrives after the result.
+        assert [p.iteration for p in seen] == list(range(1, 401))
         assert remote.healthy() and len(remote.pids) == 1
     finally:
         loop.run(remote.close(), timeout=60)
