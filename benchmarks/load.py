@@ -37,9 +37,9 @@ split between the replicas; SQLite cannot be shared, so it has no 2-replica comb
 the same tiny A* task (3 x 3 grid, ~0.25 ms of planning) through ``LocalBackend.run`` and
 ``DaskBackend.run`` (two workers each, in this process), interleaved in slices; overhead = Dask's
 median latency minus the local pool's, one task at a time, and the same for the wall time per
-task with 8 tasks in flight (saturation); the same cluster also runs slices with
-``distributed``'s own stream intervals put back (before/after of ``dask_streams``), and a tiny
-plan and job go one at a time through every deployment (``tiny/*``, one client). Targets: Dask
+task with 8 tasks in flight (saturation); the same cluster also runs the task as an ordinary
+Dask task through the scheduler (the path the backend does not take), and a tiny plan and job
+go one at a time through every deployment (``tiny/*``, one client). Targets: Dask
 per-task overhead <= 3 ms; PostgreSQL job throughput >= SQLite's (same backend); 2 replicas vs
 1 reported.
 

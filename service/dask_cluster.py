@@ -1,11 +1,12 @@
 """``python -m service.dask_cluster scheduler|worker``: start the parts of a Dask cluster for
 ``PLANNER_BACKEND=dask`` with the settings the backend relies on.
 
-- ``scheduler [--port 8786]``: ``dask scheduler`` with ``allowed-failures = 0`` (a task that
-  kills its worker fails at once, so the job manager's crash triage counts it).
+- ``scheduler [--port 8786]``: ``dask scheduler`` with ``allowed-failures = 0`` (an ordinary
+  task that kills its worker fails at once; plans are direct calls, see ``DaskBackend``).
 - ``worker tcp://HOST:8786 [--nworkers N]``: ``dask worker`` with one thread per process and
-  this package preloaded (numba warmed before the worker joins). The machine needs this project
-  installed (``pip install .``), the same version as the API's.
+  this package preloaded (the planning handler installed and numba warmed before the worker
+  joins). The API must reach the workers' addresses: it calls them directly. The machine
+  needs this project installed (``pip install .``), the same version as the API's.
 """
 
 from __future__ import annotations
