@@ -9,18 +9,20 @@ event loop never blocks on the database.
 
 Group commit (as the SQLite store's): a job's writes – a create without an idempotency key, a
 state write, a progress report – queue for one writer; whatever queued while its last batch was
-in flight goes out as one transaction in pipeline mode (BEGIN, the statements, COMMIT in one
-round trip, one connection taken from the pool, one commit), and every caller hears back only
-after that commit (a job is still stored before its 202, its result before it is reported done).
-A single write goes alone, as before (one autocommit statement). If a batch fails, nothing of it
-is stored and each of its writes runs again alone, so one failing write fails only its caller.
+in flight goes out as ONE statement (``_WRITES``: the batch's rows as one JSON array, inserted,
+updated and announced by data-modifying CTEs; one round trip, one transaction, one commit), and
+every caller hears back only after that commit (a job is still stored before its 202, its result
+before it is reported done). A statement writes a row at most once, so a batch ends before the
+second write of one job (that one goes in the next round, in order). A single write goes alone,
+as its own smaller statement. If a batch fails, nothing of it is stored and each of its writes
+runs again alone, so one failing write fails only its caller. JSON goes out as text encoded by
+pydantic-core (``_dumps``), not by ``json.dumps``.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-import json
 import logging
 import time
 from collections.abc import Callable, Sequence
@@ -30,6 +32,7 @@ import psycopg
 from psycopg.rows import TupleRow
 from psycopg.types.json import Jsonb
 from psycopg_pool import AsyncConnectionPool
+from pydantic_core import from_json, to_json
 
 from service.store.base import (
     JOB_COLUMNS,
@@ -111,8 +114,79 @@ _COLUMNS = JOB_COLUMNS
 _LIVE = "(expires_at IS NULL OR expires_at > %s)"
 
 
+def _dumps(value: Any) -> str:
+    """Compact JSON by pydantic-core's encoder (~5x faster than ``json.dumps`` on a result);
+    NaN/Infinity as null (JSONB has no such numbers; the wire data has none either)."""
+    return to_json(value, inf_nan_mode="null").decode()
+
+
 def _json(value: dict[str, Any] | None) -> Jsonb | None:
-    return None if value is None else Jsonb(value)
+    return None if value is None else Jsonb(value, dumps=_dumps)
+
+
+# A queued write: its row of ``_WRITES`` (``k`` the kind, ``id`` the job) and its caller's future.
+_Write = tuple[dict[str, Any], "asyncio.Future[TupleRow | None]"]
+_CREATE, _UPDATE, _PROGRESS = "c", "u", "p"
+# Every group-committed write is this one statement on a JSON array of rows, one per write (a
+# job at most once): creates inserted, state writes fenced by ownership, progress reports only
+# on a running job this replica owns; every written state and progress announced (pg_notify of
+# the row's ``note``) in the same transaction. Answers: (kind, id, seq or cancel_requested).
+_ROW_TYPES = (
+    "k text, id text, algorithm text, request jsonb, request_hash text, idempotency_key text, "
+    "state text, created_at float8, started_at float8, finished_at float8, expires_at float8, "
+    "attempts integer, worker_deaths integer, restarts integer, api_key text, "
+    "cancel_requested boolean, progress jsonb, result jsonb, error jsonb, lease_until float8, "
+    "note text"
+)
+_INSERTED = (
+    "id, algorithm, request, request_hash, idempotency_key, state, created_at, started_at, "
+    "finished_at, expires_at, attempts, worker_deaths, restarts, api_key, cancel_requested, "
+    "progress, result, error"
+)
+_WRITES = (
+    "WITH w AS MATERIALIZED (SELECT * FROM "
+    f"jsonb_to_recordset(%(rows)s::jsonb) AS w({_ROW_TYPES})), "
+    f"created AS (INSERT INTO jobs ({_INSERTED}, owner, lease_until) "
+    f"SELECT {_INSERTED}, %(replica)s, lease_until FROM w WHERE k = 'c' RETURNING id, seq), "
+    "updated AS (UPDATE jobs AS j SET state = w.state, started_at = w.started_at, "
+    "finished_at = w.finished_at, expires_at = w.expires_at, attempts = w.attempts, "
+    "worker_deaths = w.worker_deaths, restarts = w.restarts, "
+    "cancel_requested = j.cancel_requested OR w.cancel_requested, progress = w.progress, "
+    "result = w.result, error = w.error, lease_until = w.lease_until "
+    "FROM w WHERE w.k = 'u' AND j.id = w.id AND j.id = ANY(%(ids)s::text[]) "
+    "AND (j.owner IS NULL OR j.owner = %(replica)s) "
+    "RETURNING j.id, j.cancel_requested, w.note), "
+    "progressed AS (UPDATE jobs AS j SET progress = w.progress FROM w "
+    "WHERE w.k = 'p' AND j.id = w.id AND j.id = ANY(%(ids)s::text[]) "
+    "AND j.owner = %(replica)s AND j.state = 'running' "
+    "RETURNING j.id, w.note) "
+    "SELECT 'c', id, seq, NULL::boolean, NULL::text FROM created "
+    "UNION ALL SELECT 'u', id, NULL, cancel_requested, pg_notify(%(channel)s, note)::text "
+    "FROM updated "
+    "UNION ALL SELECT 'p', id, NULL, NULL, pg_notify(%(channel)s, note)::text FROM progressed"
+)
+# A write alone goes as its own statement (the same answer columns: seq, cancel_requested),
+# which costs the server less than ``_WRITES`` on one row.
+_JSON_COLUMNS = ("request", "progress", "result", "error")
+_ALONE = {
+    _CREATE: f"INSERT INTO jobs ({_INSERTED}, owner, lease_until) VALUES (%(id)s, "
+    "%(algorithm)s, %(request)s::jsonb, %(request_hash)s, %(idempotency_key)s, %(state)s, "
+    "%(created_at)s, %(started_at)s, %(finished_at)s, %(expires_at)s, %(attempts)s, "
+    "%(worker_deaths)s, %(restarts)s, %(api_key)s, %(cancel_requested)s, %(progress)s::jsonb, "
+    "%(result)s::jsonb, %(error)s::jsonb, %(replica)s, %(lease_until)s) "
+    "RETURNING seq, NULL::boolean",
+    _UPDATE: "WITH written AS (UPDATE jobs SET state = %(state)s, started_at = %(started_at)s, "
+    "finished_at = %(finished_at)s, expires_at = %(expires_at)s, attempts = %(attempts)s, "
+    "worker_deaths = %(worker_deaths)s, restarts = %(restarts)s, "
+    "cancel_requested = cancel_requested OR %(cancel_requested)s, "
+    "progress = %(progress)s::jsonb, result = %(result)s::jsonb, error = %(error)s::jsonb, "
+    "lease_until = %(lease_until)s "
+    "WHERE id = %(id)s AND (owner IS NULL OR owner = %(replica)s) RETURNING cancel_requested) "
+    "SELECT NULL::bigint, cancel_requested, pg_notify(%(channel)s, %(note)s) FROM written",
+    _PROGRESS: "WITH written AS (UPDATE jobs SET progress = %(progress)s::jsonb "
+    "WHERE id = %(id)s AND owner = %(replica)s AND state = 'running' RETURNING id) "
+    "SELECT NULL::bigint, NULL::boolean, pg_notify(%(channel)s, %(note)s) FROM written",
+}
 
 
 def _record(row: TupleRow) -> JobRecord:
@@ -135,6 +209,16 @@ def _map_record(row: TupleRow) -> MapRecord:
 def _key(owner: str | None) -> str:
     """The ``api_key`` column of an owner's maps ('' for the open service)."""
     return "" if owner is None else owner
+
+
+async def _configure(conn: psycopg.AsyncConnection[TupleRow]) -> None:
+    """A pool connection's session. Prepared statements (psycopg prepares a statement on its
+    5th run) keep one generic plan: the server would otherwise plan ``_WRITES`` afresh on
+    every run (its custom plans look cheaper), which costs more than running it. No
+    sequential scans: a generic plan made while ``jobs`` was nearly empty would otherwise scan
+    the whole table for every write once it has grown (the plan is only replanned after the
+    next ANALYZE); every query of this store has an index to take instead."""
+    await conn.execute("SET plan_cache_mode = force_generic_plan; SET enable_seqscan = off")
 
 
 class PostgresJobStore(JobStore, MapStore):
@@ -163,7 +247,7 @@ class PostgresJobStore(JobStore, MapStore):
         self._sizes = (min_size, max_size)
         # Writes waiting for the next group commit: (statement, parameters, caller's future);
         # ``_writer`` the task sending them, batch after batch, while there are any.
-        self._writes: list[tuple[str, Sequence[Any], asyncio.Future[TupleRow | None]]] = []
+        self._writes: list[_Write] = []
         self._writer: asyncio.Task[None] | None = None
 
     @property
@@ -179,6 +263,7 @@ class PostgresJobStore(JobStore, MapStore):
             max_size=self._sizes[1],
             open=False,
             kwargs={"autocommit": True},
+            configure=_configure,
         )
         await pool.open(wait=True, timeout=30)
         self._pool = pool
@@ -212,14 +297,16 @@ class PostgresJobStore(JobStore, MapStore):
 
     # -- group commit ---------------------------------------------------------------------
 
-    async def _write(self, sql: str, params: Sequence[Any]) -> TupleRow | None:
-        """Run one write statement in the next group commit; its first row (or None), once
-        the transaction holding it is committed. The batches are sent by one writer task, not
-        by a caller's: a caller that gives up (is cancelled) leaves the others' writes alone
-        (its own, once queued, is still sent)."""
+    async def _write(self, kind: str, values: dict[str, Any]) -> TupleRow | None:
+        """Queue one write of a job (``kind``: ``_CREATE``, ``_UPDATE`` or ``_PROGRESS``, its
+        ``values`` one row of ``_WRITES``) for the next group commit; its row of ``_WRITES``'
+        answer (None: nothing was written), once the statement holding it is committed. The
+        batches are sent by one writer task, not by a caller's: a caller that gives up (is
+        cancelled) leaves the others' writes alone (its own, once queued, is still sent)."""
         pool = self.pool  # raises if the store is not open
         future: asyncio.Future[TupleRow | None] = asyncio.get_running_loop().create_future()
-        self._writes.append((sql, params, future))
+        values["k"] = kind
+        self._writes.append((values, future))
         if self._writer is None:
             self._writer = asyncio.create_task(self._drain(pool), name="pg-group-commit")
         return await future
@@ -232,13 +319,25 @@ class PostgresJobStore(JobStore, MapStore):
             self._writer = None
             if self._writes:  # the writer itself was cancelled (event loop shutting down)
                 left, self._writes = self._writes, []
-                for _, _, future in left:
+                for _, future in left:
                     if not future.done():
                         future.set_exception(RuntimeError("job store closed"))
 
-    async def _round(self, pool: AsyncConnectionPool) -> None:
-        """Send what is queued as one batch."""
+    def _next_batch(self) -> list[_Write]:
+        """The queued writes up to the first second write of one job (one statement cannot
+        write a row twice; that write and the ones after it wait for the next round, in order)."""
+        ids: set[str] = set()
+        for i, (values, _) in enumerate(self._writes):
+            if values["id"] in ids:
+                batch, self._writes = self._writes[:i], self._writes[i:]
+                return batch
+            ids.add(values["id"])
         batch, self._writes = self._writes, []
+        return batch
+
+    async def _round(self, pool: AsyncConnectionPool) -> None:
+        """Send the next batch: one statement."""
+        batch = self._next_batch()
         try:
             async with pool.connection() as conn:
                 if len(batch) == 1:
@@ -246,20 +345,21 @@ class PostgresJobStore(JobStore, MapStore):
                 else:
                     await self._together(conn, batch)
         except BaseException as exc:  # no connection (or cancelled): tell the callers
-            for _, _, future in batch:
+            for _, future in batch:
                 if not future.done():
                     future.set_exception(exc)
             if not isinstance(exc, Exception):
                 raise
 
-    @staticmethod
-    async def _alone(
-        conn: Any, write: tuple[str, Sequence[Any], asyncio.Future[TupleRow | None]]
-    ) -> None:
-        sql, params, future = write
+    async def _alone(self, conn: Any, write: _Write) -> None:
+        values, future = write
+        params = {**values, "replica": self.replica, "channel": CHANNEL}
+        for column in _JSON_COLUMNS:
+            if params.get(column) is not None:
+                params[column] = _dumps(params[column])
         try:
-            cur = await conn.execute(sql, params)
-            row = await cur.fetchone()  # every write statement returns rows
+            cur = await conn.execute(_ALONE[values["k"]], params)
+            row = await cur.fetchone()
         except psycopg.Error as exc:
             if not future.done():  # (a caller that gave up has a cancelled future)
                 future.set_exception(exc)
@@ -267,22 +367,25 @@ class PostgresJobStore(JobStore, MapStore):
             if not future.done():
                 future.set_result(row)
 
-    async def _together(
-        self, conn: Any, batch: list[tuple[str, Sequence[Any], asyncio.Future[TupleRow | None]]]
-    ) -> None:
-        """One transaction, pipelined: BEGIN, every statement, COMMIT in one round trip."""
+    async def _together(self, conn: Any, batch: list[_Write]) -> None:
+        """The whole batch in one statement (one round trip, one transaction, one commit)."""
         try:
-            async with conn.pipeline():
-                async with conn.transaction():
-                    cursors = [await conn.execute(sql, params) for sql, params, _ in batch]
-                rows = [await cur.fetchone() for cur in cursors]
+            rows = await self._send(conn, batch)
         except psycopg.Error:  # nothing of the batch is stored: each write again, alone
             for write in batch:
                 await self._alone(conn, write)
             return
-        for (_, _, future), row in zip(batch, rows, strict=True):
+        for values, future in batch:
             if not future.done():  # (a caller that gave up has a cancelled future)
-                future.set_result(row)
+                future.set_result(rows.get((values["k"], values["id"])))
+
+    async def _send(self, conn: Any, batch: list[_Write]) -> dict[tuple[str, str], TupleRow]:
+        """Run ``_WRITES`` on the batch's rows (one JSON array); its answer rows by (kind, id)."""
+        rows = _dumps([values for values, _ in batch])
+        ids = [values["id"] for values, _ in batch]  # (the index finds the rows written)
+        params = {"rows": rows, "ids": ids, "replica": self.replica, "channel": CHANNEL}
+        cur = await conn.execute(_WRITES, params)
+        return {(str(r[0]), str(r[1])): r[2:] for r in await cur.fetchall()}
 
     # -- operations -----------------------------------------------------------------------
 
@@ -296,10 +399,26 @@ class PostgresJobStore(JobStore, MapStore):
 
     async def create(self, job: JobRecord) -> tuple[JobRecord, bool]:
         now = time.time()
+        if job.idempotency_key is None:  # one row of the next group commit
+            row = await self._write(_CREATE, {
+                "id": job.id, "algorithm": job.algorithm, "request": job.request,
+                "request_hash": job.request_hash, "idempotency_key": None,
+                "state": job.state.value, "created_at": job.created_at,
+                "started_at": job.started_at, "finished_at": job.finished_at,
+                "expires_at": job.expires_at, "attempts": job.attempts,
+                "worker_deaths": job.worker_deaths, "restarts": job.restarts,
+                "api_key": job.owner, "cancel_requested": job.cancel_requested,
+                "progress": job.progress, "result": job.result, "error": job.error,
+                "lease_until": now + self.lease_s,
+            })  # fmt: skip
+            if row is None:  # cannot happen without a key (no conflict target to hit)
+                raise RuntimeError(f"job {job.id} was not stored")
+            job.seq = int(row[0])
+            return job, True
         values = (
             job.id,
             job.algorithm,
-            Jsonb(job.request),
+            Jsonb(job.request, dumps=_dumps),
             job.request_hash,
             job.idempotency_key,
             job.state.value,
@@ -319,16 +438,10 @@ class PostgresJobStore(JobStore, MapStore):
             now + self.lease_s,
         )
         insert = (
-            f"INSERT INTO jobs ({_COLUMNS.removeprefix('seq, ')}, owner, lease_until) VALUES "
+            f"INSERT INTO jobs ({_INSERTED}, owner, lease_until) VALUES "
             "(%s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s, %s) "
             "ON CONFLICT (idempotency_key) DO NOTHING RETURNING seq"
         )  # ON CONFLICT on the key only: an id collision still raises (never drop a job)
-        if job.idempotency_key is None:  # one statement, in the next group commit
-            row = await self._write(insert, values)
-            if row is None:  # cannot happen without a key (no conflict target to hit)
-                raise RuntimeError(f"job {job.id} was not stored")
-            job.seq = int(row[0])
-            return job, True
         # With a key: an expired holder gives it up first, in the same transaction; pipeline
         # mode sends BEGIN, DELETE and INSERT in one round trip (and COMMIT in a second).
         async with self.pool.connection() as conn, conn.pipeline(), conn.transaction():
@@ -369,42 +482,24 @@ class PostgresJobStore(JobStore, MapStore):
     async def update(self, job: JobRecord) -> bool:
         """Write the job if this replica still owns it (or nobody does); False if it was
         deleted or taken over. A cancel another replica requested is never written back."""
-        note = json.dumps({"id": job.id, "kind": "state", "state": job.state.value})
-        # One statement (in the next group commit): the write, fenced by ownership, and its
+        note = _dumps({"id": job.id, "kind": "state", "state": job.state.value})
+        # One row of the next group commit: the write, fenced by ownership, and its
         # notification, sent only if the row was written.
-        row = await self._write(
-            "WITH written AS (UPDATE jobs SET state = %s, started_at = %s, "
-            "finished_at = %s, expires_at = %s, attempts = %s, worker_deaths = %s, "
-            "restarts = %s, cancel_requested = cancel_requested OR %s, progress = %s, "
-            "result = %s, error = %s, lease_until = %s "
-            "WHERE id = %s AND (owner IS NULL OR owner = %s) RETURNING cancel_requested) "
-            "SELECT cancel_requested, pg_notify(%s, %s) FROM written",
-            (
-                job.state.value,
-                job.started_at,
-                job.finished_at,
-                job.expires_at,
-                job.attempts,
-                job.worker_deaths,
-                job.restarts,
-                job.cancel_requested,
-                _json(job.progress),
-                _json(job.result),
-                _json(job.error),
-                time.time() + self.lease_s,
-                job.id,
-                self.replica,
-                CHANNEL,
-                note,
-            ),
-        )
+        row = await self._write(_UPDATE, {
+            "id": job.id, "state": job.state.value, "started_at": job.started_at,
+            "finished_at": job.finished_at, "expires_at": job.expires_at,
+            "attempts": job.attempts, "worker_deaths": job.worker_deaths,
+            "restarts": job.restarts, "cancel_requested": job.cancel_requested,
+            "progress": job.progress, "result": job.result, "error": job.error,
+            "lease_until": time.time() + self.lease_s, "note": note,
+        })  # fmt: skip
         if row is None:
             return False
-        job.cancel_requested = bool(row[0])
+        job.cancel_requested = bool(row[1])
         return True
 
     async def _notify(self, conn: Any, payload: dict[str, Any]) -> None:
-        await conn.execute("SELECT pg_notify(%s, %s)", (CHANNEL, json.dumps(payload)))
+        await conn.execute("SELECT pg_notify(%s, %s)", (CHANNEL, _dumps(payload)))
 
     # -- replicas -------------------------------------------------------------------------
 
@@ -433,13 +528,9 @@ class PostgresJobStore(JobStore, MapStore):
 
     async def publish_progress(self, job_id: str, progress: dict[str, Any]) -> None:
         """Store a running job's latest progress and announce it (one transaction)."""
-        note = json.dumps({"id": job_id, "kind": "progress", "progress": progress})
-        await self._write(  # one statement: write and notify (in the next group commit)
-            "WITH written AS (UPDATE jobs SET progress = %s "
-            "WHERE id = %s AND owner = %s AND state = 'running' RETURNING id) "
-            "SELECT pg_notify(%s, %s) FROM written",
-            (Jsonb(progress), job_id, self.replica, CHANNEL, note),
-        )
+        note = _dumps({"id": job_id, "kind": "progress", "progress": progress})
+        # one row of the next group commit: write and notify
+        await self._write(_PROGRESS, {"id": job_id, "progress": progress, "note": note})
 
     async def listen(self, deliver: Callable[[dict[str, Any]], None]) -> None:
         """Deliver every notification on ``CHANNEL`` until cancelled; reconnects after a
@@ -451,7 +542,7 @@ class PostgresJobStore(JobStore, MapStore):
                     await conn.execute(f"LISTEN {CHANNEL}")
                     async for note in conn.notifies():
                         with contextlib.suppress(ValueError):
-                            deliver(dict(json.loads(note.payload)))
+                            deliver(dict(from_json(note.payload)))
             except asyncio.CancelledError:
                 raise
             except Exception:  # the database went away: try again shortly

@@ -259,3 +259,54 @@ def test_postgres_write_of_a_caller_that_gave_up_is_still_committed(postgres_url
     with psycopg.connect(postgres_url) as conn:
         ids = {r[0] for r in conn.execute("SELECT id FROM jobs").fetchall()}
     assert ids == {"gave-up", *(f"o{i}" for i in range(5))}
+
+
+def test_postgres_batch_writes_a_job_twice_in_order_and_announces_every_write(
+    postgres_url: str,
+) -> None:
+    """A batch is one statement, which writes a row at most once: a job written again while
+    its first write is queued goes out in the next round, after it (progress of a job only
+    once it is running, its final state last). Every state and progress written is
+    announced to the listeners in the statement's transaction."""
+    from service.store.postgres import PostgresJobStore
+
+    notes: list[dict[str, Any]] = []
+    batches: list[list[str]] = []
+
+    async def scenario(store: PostgresJobStore) -> list[Any]:
+        together = store._together
+
+        async def recording(conn: Any, batch: list[Any]) -> None:
+            batches.append([values["k"] + values["id"] for values, _ in batch])
+            await together(conn, batch)
+
+        store._together = recording  # type: ignore[method-assign]
+        listener = asyncio.create_task(store.listen(notes.append))
+        await asyncio.sleep(0.5)  # LISTEN is in place
+        await asyncio.gather(*(store.create(job(f"b{i}")) for i in range(3)))
+        running = [job(f"b{i}", state=JobState.RUNNING, attempts=1) for i in range(3)]
+        done = job("b0", state=JobState.SUCCEEDED, attempts=1, result={"length": 1.5})
+        answers = await asyncio.gather(
+            *(store.update(r) for r in running),
+            store.publish_progress("b1", {"iteration": 2}),
+            store.update(done),
+        )
+        deadline = time.monotonic() + 10
+        while len(notes) < 5 and time.monotonic() < deadline:
+            await asyncio.sleep(0.05)
+        listener.cancel()
+        return [answers, await store.get("b0"), await store.get("b1")]
+
+    answers, b0, b1 = run(postgres_url, scenario)
+    assert answers == [True, True, True, None, True]
+    assert batches[-2:] == [["ub0", "ub1", "ub2"], ["pb1", "ub0"]]
+    assert b0 is not None and b0.state is JobState.SUCCEEDED and b0.result == {"length": 1.5}
+    assert b1 is not None and b1.state is JobState.RUNNING and b1.progress == {"iteration": 2}
+    assert sorted(notes, key=str) == sorted(
+        [
+            *({"id": f"b{i}", "kind": "state", "state": "running"} for i in range(3)),
+            {"id": "b1", "kind": "progress", "progress": {"iteration": 2}},
+            {"id": "b0", "kind": "state", "state": "succeeded"},
+        ],
+        key=str,
+    )
