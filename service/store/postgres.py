@@ -30,7 +30,7 @@ from typing import Any
 
 import psycopg
 from psycopg.rows import TupleRow
-from psycopg.types.json import Jsonb
+from psycopg.types.json import Json, Jsonb
 from psycopg_pool import AsyncConnectionPool
 from pydantic_core import from_json, to_json
 
@@ -103,6 +103,17 @@ MIGRATIONS: Sequence[str] = (
     ALTER TABLE maps DROP CONSTRAINT maps_id_key;
     ALTER TABLE maps ADD CONSTRAINT maps_api_key_id_key UNIQUE (api_key, id);
     """,
+    # issue 16: a job's row (request and result, a few KiB) stays uncompressed in its page up to
+    # the largest target: compressing every result (pglz) was a fifth of the server's CPU. The
+    # result, progress and error are stored as the JSON text they arrive as (``json``): JSONB
+    # parsed every number of a result (and made it 2-3x larger, hence the compression); no
+    # query looks inside them. The request stays JSONB (an index reads its map id).
+    """
+    ALTER TABLE jobs SET (toast_tuple_target = 8160);
+    ALTER TABLE jobs ALTER COLUMN progress TYPE json USING progress::json,
+        ALTER COLUMN result TYPE json USING result::json,
+        ALTER COLUMN error TYPE json USING error::json;
+    """,
 )
 CHANNEL = "planner_jobs"  # pg_notify channel: {"id", "kind": state|progress|cancel, ...}
 log = logging.getLogger("service.store.postgres")
@@ -120,8 +131,8 @@ def _dumps(value: Any) -> str:
     return to_json(value, inf_nan_mode="null").decode()
 
 
-def _json(value: dict[str, Any] | None) -> Jsonb | None:
-    return None if value is None else Jsonb(value, dumps=_dumps)
+def _json(value: dict[str, Any] | None) -> Json | None:
+    return None if value is None else Json(value, dumps=_dumps)
 
 
 # A queued write: its row of ``_WRITES`` (``k`` the kind, ``id`` the job) and its caller's future.
@@ -135,7 +146,7 @@ _ROW_TYPES = (
     "k text, id text, algorithm text, request jsonb, request_hash text, idempotency_key text, "
     "state text, created_at float8, started_at float8, finished_at float8, expires_at float8, "
     "attempts integer, worker_deaths integer, restarts integer, api_key text, "
-    "cancel_requested boolean, progress jsonb, result jsonb, error jsonb, lease_until float8, "
+    "cancel_requested boolean, progress json, result json, error json, lease_until float8, "
     "note text"
 )
 _INSERTED = (
@@ -145,7 +156,7 @@ _INSERTED = (
 )
 _WRITES = (
     "WITH w AS MATERIALIZED (SELECT * FROM "
-    f"jsonb_to_recordset(%(rows)s::jsonb) AS w({_ROW_TYPES})), "
+    f"json_to_recordset(%(rows)s::json) AS w({_ROW_TYPES})), "
     f"created AS (INSERT INTO jobs ({_INSERTED}, owner, lease_until) "
     f"SELECT {_INSERTED}, %(replica)s, lease_until FROM w WHERE k = 'c' RETURNING id, seq), "
     "updated AS (UPDATE jobs AS j SET state = w.state, started_at = w.started_at, "
@@ -172,18 +183,18 @@ _ALONE = {
     _CREATE: f"INSERT INTO jobs ({_INSERTED}, owner, lease_until) VALUES (%(id)s, "
     "%(algorithm)s, %(request)s::jsonb, %(request_hash)s, %(idempotency_key)s, %(state)s, "
     "%(created_at)s, %(started_at)s, %(finished_at)s, %(expires_at)s, %(attempts)s, "
-    "%(worker_deaths)s, %(restarts)s, %(api_key)s, %(cancel_requested)s, %(progress)s::jsonb, "
-    "%(result)s::jsonb, %(error)s::jsonb, %(replica)s, %(lease_until)s) "
+    "%(worker_deaths)s, %(restarts)s, %(api_key)s, %(cancel_requested)s, %(progress)s::json, "
+    "%(result)s::json, %(error)s::json, %(replica)s, %(lease_until)s) "
     "RETURNING seq, NULL::boolean",
     _UPDATE: "WITH written AS (UPDATE jobs SET state = %(state)s, started_at = %(started_at)s, "
     "finished_at = %(finished_at)s, expires_at = %(expires_at)s, attempts = %(attempts)s, "
     "worker_deaths = %(worker_deaths)s, restarts = %(restarts)s, "
     "cancel_requested = cancel_requested OR %(cancel_requested)s, "
-    "progress = %(progress)s::jsonb, result = %(result)s::jsonb, error = %(error)s::jsonb, "
+    "progress = %(progress)s::json, result = %(result)s::json, error = %(error)s::json, "
     "lease_until = %(lease_until)s "
     "WHERE id = %(id)s AND (owner IS NULL OR owner = %(replica)s) RETURNING cancel_requested) "
     "SELECT NULL::bigint, cancel_requested, pg_notify(%(channel)s, %(note)s) FROM written",
-    _PROGRESS: "WITH written AS (UPDATE jobs SET progress = %(progress)s::jsonb "
+    _PROGRESS: "WITH written AS (UPDATE jobs SET progress = %(progress)s::json "
     "WHERE id = %(id)s AND owner = %(replica)s AND state = 'running' RETURNING id) "
     "SELECT NULL::bigint, NULL::boolean, pg_notify(%(channel)s, %(note)s) FROM written",
 }

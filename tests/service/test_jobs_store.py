@@ -310,3 +310,39 @@ def test_postgres_batch_writes_a_job_twice_in_order_and_announces_every_write(
         ],
         key=str,
     )
+
+
+def test_postgres_jobs_stored_as_jsonb_are_migrated_to_json_text(
+    postgres_url: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The migration that stores result, progress and error as JSON text keeps the jobs a
+    database already holds (written as JSONB), and the store writes and reads them after."""
+    import psycopg
+
+    from service.store import postgres
+
+    every = postgres.MIGRATIONS
+    before = next(i for i, sql in enumerate(every) if "result TYPE json" in sql)
+    monkeypatch.setattr(postgres, "MIGRATIONS", every[:before])
+    run(postgres_url, lambda s: s.create(job("old", progress={"iteration": 3})))
+    with psycopg.connect(postgres_url, autocommit=True) as conn:
+        conn.execute(
+            "UPDATE jobs SET state = 'succeeded', result = %s::jsonb WHERE id = 'old'",
+            ('{"path": [[0.5, 1.25], [2, 3]], "length": 2.5}',),
+        )
+        assert conn.execute(
+            "SELECT pg_typeof(result)::text FROM jobs WHERE id = 'old'"
+        ).fetchone() == ("jsonb",)
+    monkeypatch.setattr(postgres, "MIGRATIONS", every)
+    got = run(postgres_url, lambda s: s.get("old"))
+    assert got is not None and got.state is JobState.SUCCEEDED
+    assert got.result == {"path": [[0.5, 1.25], [2, 3]], "length": 2.5}
+    assert got.progress == {"iteration": 3} and got.error is None
+    got.result = {"length": 0.1 + 0.2, "nan": float("nan")}  # written again, as JSON text
+    assert run(postgres_url, lambda s: s.update(got))
+    again = run(postgres_url, lambda s: s.get("old"))
+    assert again is not None and again.result == {"length": 0.1 + 0.2, "nan": None}
+    with psycopg.connect(postgres_url) as conn:
+        assert conn.execute(
+            "SELECT pg_typeof(result)::text, pg_typeof(request)::text FROM jobs WHERE id = 'old'"
+        ).fetchone() == ("json", "jsonb")

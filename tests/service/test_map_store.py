@@ -126,7 +126,8 @@ def test_a_postgres_store_of_shared_maps_is_migrated(
     from service.store import postgres
 
     keyed = postgres.MIGRATIONS
-    monkeypatch.setattr(postgres, "MIGRATIONS", keyed[:-1])  # the schema before maps had keys
+    before = next(i for i, sql in enumerate(keyed) if "maps_api_key_id_key" in sql)
+    monkeypatch.setattr(postgres, "MIGRATIONS", keyed[:before])  # before maps had keys
 
     async def old_map(store: Any) -> None:
         async with store.pool.connection() as conn:
