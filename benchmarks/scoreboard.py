@@ -71,6 +71,9 @@ PAPER_HYBRID = {
     "dead_end": "discard",
     "pheromone": "cell",
     "b": 1.0,
+    "initial_pheromone": "seed",
+    "field_norm": "printed",
+    "k_r": 1.0,
 }
 
 
@@ -108,14 +111,25 @@ ROWS = [
         {"candidates": 1, "tau_ratio": 0.001},
         "the defaults before",
     ),
+    Row(
+        "aco_hybrid initial as printed",
+        "aco_hybrid",
+        {"initial_pheromone": "seed"},
+        "seed 004's sine pattern",
+    ),  # fmt: skip
     Row("aco_hybrid initial uniform", "aco_hybrid", {"initial_pheromone": "uniform"}),
     Row("aco_hybrid initial descent", "aco_hybrid", {"initial_pheromone": "descent"}),
-    Row("aco_hybrid field_norm=unit", "aco_hybrid", {"field_norm": "unit"}),
+    Row(
+        "aco_hybrid field as printed",
+        "aco_hybrid",
+        {"field_norm": "printed", "k_r": 1.0},
+        "F_att = k_a·(goal − x), k_r 1",
+    ),  # fmt: skip
     Row("aco_hybrid angle off", "aco_hybrid", {"angle_power": 0.0}),
     Row("aco_hybrid field off", "aco_hybrid", {"b": 0.0}),
     Row("aco_hybrid PSO term off", "aco_hybrid", {"c1": 0.0, "c2": 0.0}),
     Row("aco_hybrid b=1", "aco_hybrid", {"b": 1.0}, "the spec's field weight"),
-    Row("aco_hybrid k_r=1000", "aco_hybrid", {"k_r": 1000.0}, "repulsion re-scaled"),
+    Row("aco_hybrid repulsion off", "aco_hybrid", {"k_r": 0.0}, "k_r = 0"),
     Row("aco_hybrid k_a=0.01", "aco_hybrid", {"k_a": 0.01}, "attraction ~ repulsion"),
     Row("aco_hybrid smooth off", "aco_hybrid", {"smooth": False}),
     Row("aco_hybrid 1 iteration", "aco_hybrid", {"iterations": 1}, "", True),

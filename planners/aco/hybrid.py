@@ -21,15 +21,22 @@ the printed Δτ of every ant is ``deposit="paper"`` with ``[τ_min, τ_max]``. 
 ``candidates`` (10) shortest distinct walks (fewest turns first among equals) are smoothed, the
 iteration-best deposit goes to the one that smooths shortest and the shortest smoothed path is
 the answer, so the colony learns, and the history measures, what is returned; ``tau_ratio``
-0.01 (``aco``: 0.001). Measured (``benchmarks/hybrid_ablation.py``): pheromone, ``candidates``,
-``tau_ratio``, the PSO term (the positive part of Δτ) and the smoothing change the returned
-length; the field factor, re-scaled to ``b`` = 5 (ALGORITHMS.md §4's 1 is the paper option and
-changes nothing), makes the first iterations shorter at the same final length; the angle
-factor shortens and straightens the raw walk (the returned path is slightly longer with it);
-the initial pheromone (every shape and concentration tried) changes nothing. ``refine``
-(string pulling, ``planners.stages``) is off by default, as the request-level stage is.
-Defaults the seed does not give: τ_min 0.02, τ_max 20, corridor σ 3 cells, angle_power 1
-(chosen on the 20×20 maps of ``shared/benchmarks/seeds``).
+0.01 (``aco``: 0.001). Two mechanisms are re-scaled so that they do what the seed says they
+are for: the initial pheromone is ``"route"`` – the seed's intent, more pheromone where the
+start–goal route runs, with the route the grid's shortest one (its distances from one
+Dijkstra pass, ``DistanceField``) instead of a map-scale sine that knows no obstacles (the
+printed pattern, ``"seed"``, is the paper option and changes nothing) – which makes the early
+iterations shorter; the potential field's attraction is a unit vector and its repulsion
+``k_r`` 10 (``field_norm="unit"``; the printed ``k_a·(goal − x)`` dwarfs the repulsion), so
+that the field, whose goal direction the route pattern already gives, keeps the ants' walks
+further from the obstacles. Measured (``benchmarks/hybrid_ablation.py``): pheromone,
+``candidates``, ``tau_ratio``, the PSO term (the positive part of Δτ) and the smoothing change
+the returned length; the initial pheromone and the field's gain ``b`` (5; §4's 1 is the
+paper option) change the convergence and the walk; the angle factor shortens and straightens
+the raw walk. ``refine`` (string pulling, ``planners.stages``) is off by default, as the
+request-level stage is.
+Defaults the seed does not give: τ_min 0.02, τ_max 20, corridor σ 3 cells, route σ 1 cell,
+angle_power 1 (chosen on the 20×20 maps of ``shared/benchmarks/seeds``).
 Geometry of the field and the initial pheromone is in cell units (resolution-free); path
 lengths in the heuristic and the update are in metres.
 """
@@ -51,10 +58,11 @@ from planners.aco.lattice import (
     plan_colony,
     tau_ratio_param,
 )
+from planners.fleet.distance_field import DistanceField
 from planners.params import param
 from planners.problem import Budget, InvalidInput, PlanResult, Problem
 
-PHEROMONE_SHAPES = ("seed", "corridor", "uniform", "descent")
+PHEROMONE_SHAPES = ("route", "seed", "corridor", "uniform", "descent")
 
 
 @dataclass(frozen=True)
@@ -93,7 +101,13 @@ class AcoHybridParams(GridColonyParams):
     k_a: float = param(
         1.0, doc="Attractive gain k_a of F_att = k_a·(goal − x), per cell.", ge=0.0, le=1e6
     )
-    k_r: float = param(1.0, doc="Repulsive gain k_r of F_rep = k_r(1/D − 1/D0)/D².", ge=0.0, le=1e6)
+    k_r: float = param(
+        10.0,
+        doc="Repulsive gain k_r of F_rep = k_r(1/D − 1/D0)/D² (ALGORITHMS.md §4 and the paper "
+        "option: 1; 10 with field_norm 'unit', our re-scaling, measured in docs/algorithms.md).",
+        ge=0.0,
+        le=1e6,
+    )
     D0: float = param(3.0, doc="Repulsion range D0 (seed 004: D_x0), cells.", gt=0.0, le=1000.0)
     T: float = param(1.0, doc="Initial-pheromone amplitude T, pheromone units.", ge=0.0, le=1e6)
     tau_floor: float = param(
@@ -128,13 +142,24 @@ class AcoHybridParams(GridColonyParams):
         20.0, doc="τ_max: upper pheromone bound after each update.", gt=0.0, le=1e9
     )
     initial_pheromone: str = param(
-        "seed",
-        doc="Initial pheromone: 'seed' T(|sin 2πx/W| + |sin 2πy/H|) + τ_floor as "
-        "printed, 'corridor' (Gaussian around the segment S–G), 'descent' (Gaussian around "
-        "the greedy descent of the potential field from S, up to its first dead end) or "
-        "'uniform' T + τ_floor; the ratio of the largest to the smallest is (T + τ_floor) / "
-        "τ_floor.",
+        "route",
+        doc="Initial pheromone: 'route' (our re-scaling of the seed's intent, the default) "
+        "T·exp(−e/σ_route) + τ_floor, e the excess length (cells) of the shortest route "
+        "through the move (per-move pheromone: c_ij + D(j) − D(i), D the grid distance to "
+        "the goal) or through the cell (per-cell: D_S(j) + D(j) − D_S(G)); 'seed' T(|sin "
+        "2πx/W| + |sin 2πy/H|) + τ_floor as printed (the paper option: no obstacle "
+        "information, inert); 'corridor' (Gaussian around the segment S–G), 'descent' "
+        "(Gaussian around the greedy descent of the potential field from S, up to its first "
+        "dead end) or 'uniform' T + τ_floor; the ratio of the largest to the smallest is "
+        "(T + τ_floor) / τ_floor.",
         choices=PHEROMONE_SHAPES,
+    )
+    route_sigma: float = param(
+        1.0,
+        doc="σ_route of the 'route' initial pheromone, cells of excess length (a diagonal "
+        "0.83 cells longer than the shortest route starts at 44 % of a move on it).",
+        gt=0.0,
+        le=1000.0,
     )
     smooth: bool = param(
         True,
@@ -157,11 +182,12 @@ class AcoHybridParams(GridColonyParams):
     candidates: int = candidates_param(10)
     tau_ratio: float = tau_ratio_param(0.01)
     field_norm: str = param(
-        "printed",
-        doc="Attraction of the field: 'printed' F_att = k_a·(goal − x), which grows with the "
-        "distance and dwarfs the repulsion (≤ 0.67·k_r one cell from an obstacle), or 'unit' "
-        "F_att = k_a·unit(goal − x), so that the repulsion competes with it; F̂ = |F|/max|F| "
-        "either way (measured in docs/algorithms.md).",
+        "unit",
+        doc="Attraction of the field: 'unit' F_att = k_a·unit(goal − x) (our re-scaling, the "
+        "default), so that the repulsion competes with it, or 'printed' F_att = k_a·(goal − x) "
+        "(the paper option), which grows with the distance and dwarfs the repulsion (≤ "
+        "0.67·k_r one cell from an obstacle); F̂ = |F|/max|F| either way (measured in "
+        "docs/algorithms.md).",
         choices=("printed", "unit"),
     )
 
@@ -319,7 +345,39 @@ def pheromone_deposit(
     )
 
 
-def hybrid_rules(lat: Lattice, params: AcoHybridParams) -> ColonyRules:
+def route_pheromone(
+    lat: Lattice, params: AcoHybridParams, per_move: bool, budget: Budget | None = None
+) -> np.ndarray | None:
+    """The 'route' initial pheromone ``T·exp(−e/σ_route) + τ_floor``: ``(n, K)`` per move, e
+    = ``c_ij/r + D(j) − D(i)`` (how much longer the shortest route to the goal is when it
+    starts with this move), or ``(n,)`` per cell, e = ``D_S(j) + D(j) − D_S(G)`` (how much
+    longer the shortest start–goal route through the cell is); D, D_S the grid distances (cells,
+    ``DistanceField``, the motion model of the search) to the goal and from the start. None if
+    the budget ran out while measuring them."""
+    graph, env = lat.graph, lat.env
+    field = DistanceField(env, lat.motion)
+    nodes = field.flat(lat.cells)
+    to_goal = field.distances(int(nodes[graph.goal]), nodes, budget=budget)
+    if not isinstance(to_goal, np.ndarray):
+        return None
+    with np.errstate(invalid="ignore"):  # inf − inf off the goal's component: no route
+        if per_move:
+            step = graph.edge_length / env.resolution
+            excess = step + to_goal[lat.targets()] - to_goal[:, None]
+        else:
+            from_start = field.distances(int(nodes[graph.start]), nodes, budget=budget)
+            if not isinstance(from_start, np.ndarray):
+                return None
+            excess = from_start + to_goal - to_goal[graph.start]
+    excess = np.where(np.isfinite(excess), np.maximum(excess, 0.0), np.inf)
+    if per_move:
+        excess = np.where(graph.neighbours >= 0, excess, np.inf)
+    return np.asarray(params.T * np.exp(-excess / params.route_sigma) + params.tau_floor)
+
+
+def hybrid_rules(
+    lat: Lattice, params: AcoHybridParams, budget: Budget | None = None
+) -> ColonyRules:
     env, graph = lat.env, lat.graph
     start = (int(lat.cells[graph.start, 0]), int(lat.cells[graph.start, 1]))
     goal = (int(lat.cells[graph.goal, 0]), int(lat.cells[graph.goal, 1]))
@@ -339,7 +397,13 @@ def hybrid_rules(lat: Lattice, params: AcoHybridParams) -> ColonyRules:
         D0=params.D0,
         unit=params.field_norm == "unit",
     )
-    if params.initial_pheromone == "descent":
+    per_move = params.pheromone != "cell"
+    route = None
+    if params.initial_pheromone == "route":
+        route = route_pheromone(lat, params, per_move, budget)
+        # out of budget: the colony stops before its first iteration, on a uniform pattern
+        cell_tau = np.full(graph.size, params.T + params.tau_floor) if route is None else route
+    elif params.initial_pheromone == "descent":
         cell_tau = descent_pheromone(lat, force, params)
     else:
         tau0 = initial_pheromone(
@@ -359,7 +423,13 @@ def hybrid_rules(lat: Lattice, params: AcoHybridParams) -> ColonyRules:
         return pheromone_deposit(lengths, turns, k, rng.random((2, len(lengths))), params)
 
     return ColonyRules(
-        initial_pheromone=cell_tau if params.pheromone == "cell" else cell_tau[lat.targets()],
+        initial_pheromone=(
+            route
+            if route is not None and per_move
+            else cell_tau
+            if not per_move
+            else cell_tau[lat.targets()]
+        ),  # fmt: skip
         heuristic=heuristic,
         turn_weight=angle_factor(lat.offsets, params.eps_turn) ** params.angle_power,
         field=field_cosines(lat, force),
@@ -381,7 +451,7 @@ def plan(
     return plan_colony(
         problem,
         params,
-        lambda lat: hybrid_rules(lat, params),
+        lambda lat: hybrid_rules(lat, params, budget),
         smooth=params.smooth,
         refine=params.refine or problem.refine,
         rng=rng,

@@ -157,6 +157,7 @@ class Lattice:
     graph: ColonyGraph
     cells: np.ndarray  # (n, 2) row, col of each node
     offsets: np.ndarray  # (K, 2) drow, dcol of each slot
+    motion: Motion  # the motion model the slots follow
 
     def goal_distance(self) -> np.ndarray:
         """Euclidean distance (metres) of every node's centre to the goal cell's centre."""
@@ -216,7 +217,7 @@ def grid_lattice(
     step = np.hypot(offsets[:, 0], offsets[:, 1]) * env.resolution
     edge_length = np.broadcast_to(step, neighbours.shape).copy()
     graph = ColonyGraph(neighbours, edge_length, int(index[start]), int(index[goal]))
-    return Lattice(env, graph, cells, offsets)
+    return Lattice(env, graph, cells, offsets, motion)
 
 
 def _cell(env: GridEnv, point: tuple[float, float]) -> tuple[int, int]:

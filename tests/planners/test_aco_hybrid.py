@@ -50,6 +50,40 @@ def test_uniform_initial_pheromone() -> None:
     assert tau.tolist() == [[1.75, 1.75], [1.75, 1.75]]
 
 
+def test_route_initial_pheromone_is_highest_on_the_shortest_routes() -> None:
+    """A 3 × 3 room, start bottom-left, goal bottom-right: per move, T·exp(−e/σ) + τ_floor with
+    e = c_ij + D(j) − D(i) (cells): 0 for a move on a shortest route (E along the bottom row),
+    2√2 − 2 for the diagonal up, 2 for a step back; per cell, e = D_S(j) + D(j) − D_S(G): 0 on
+    the bottom row and 2√2 in the middle of the top row (1 + √2 each way, against 2)."""
+    env = GridEnv.from_rows(["...", "...", "..."])
+    problem = Problem(env, (0.5, 0.5), (2.5, 0.5))
+    lat = lattice(problem)
+    params = hybrid.AcoHybridParams(T=1.0, tau_floor=0.1, route_sigma=0.5)
+    per_move = hybrid.route_pheromone(lat, params, per_move=True)
+    assert per_move is not None
+    slot = {tuple(o): k for k, o in enumerate(lat.offsets.tolist())}
+    start = lat.graph.start
+    assert per_move[start, slot[(0, 1)]] == pytest.approx(1.1)  # east: on the route
+    assert per_move[start, slot[(-1, 1)]] == pytest.approx(math.exp(-4 * (2**0.5 - 1)) + 0.1)
+    assert per_move[start, slot[(0, -1)]] == pytest.approx(0.1)  # no such move: the floor
+    middle = int(np.flatnonzero((lat.cells == [2, 1]).all(axis=1))[0])
+    assert per_move[middle, slot[(0, -1)]] == pytest.approx(math.exp(-4.0) + 0.1)  # back west
+    per_cell = hybrid.route_pheromone(lat, params, per_move=False)
+    assert per_cell is not None
+    top_middle = int(np.flatnonzero((lat.cells == [0, 1]).all(axis=1))[0])
+    assert per_cell[middle] == pytest.approx(1.1)
+    assert per_cell[top_middle] == pytest.approx(math.exp(-4 * 2**0.5) + 0.1)
+
+
+def test_route_initial_pheromone_gives_way_to_an_exhausted_budget() -> None:
+    env = GridEnv.from_rows(["." * 600] * 600)  # more cells than one chunk of the search
+    problem = Problem(env, (0.5, 0.5), (599.5, 599.5))
+    budget = Budget(time_limit_s=0.0)
+    assert hybrid.route_pheromone(lattice(problem), hybrid.AcoHybridParams(), True, budget) is None
+    result = runner.run("aco_hybrid", problem, {}, seed=0, budget=Budget(time_limit_s=0.0))
+    assert result.status is Status.TIMEOUT
+
+
 # -- angle factor ----------------------------------------------------------------------------
 
 

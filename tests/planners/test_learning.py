@@ -17,7 +17,7 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from planners import runner
+from planners import metrics, runner
 from planners.aco import classic
 from planners.aco.core import Learning, run_colony
 from planners.aco.lattice import grid_lattice
@@ -172,23 +172,56 @@ def test_hybrid_candidates_make_the_returned_path_shorter() -> None:
     assert signs.count(1) >= 6, signs
 
 
-def test_hybrid_field_weight_shortens_the_first_iteration() -> None:
-    """Default run, 20 maps (seeds 0–4), one iteration each (``max_iterations = 1``: the same
-    first iteration as a full run's): at the default ``b = 5`` the first iteration's best path
-    is shorter than at the specification's ``b = 1`` on at least half the maps and on more
-    than 1.5× as many maps as it is longer (tuning maps 100–119: 61 / 23 of 85)."""
+def walk_clearance(problem: Problem, r: PlanResult) -> float:
+    """Mean distance of the raw walk from the obstacles (``metrics.clearance``, cells)."""
+    assert r.solved and isinstance(problem.env, GridEnv)
+    env = problem.env
+    return metrics.clearance(env.to_grid_coords(r.stages[0].path), env.blocked)[1]
+
+
+@pytest.mark.parametrize("off", [{"b": 0.0}, {"k_r": 0.0}])
+def test_hybrid_field_keeps_the_walk_off_the_obstacles(off: dict) -> None:
+    """Default run, the 40 maps (seeds 0–9): with the potential field switched off (``b = 0``)
+    or only its repulsion (``k_r = 0``) the raw walk passes closer to the obstacles than under
+    the default field (unit attraction, ``k_r = 10``) on at least 55 % of the maps and on more
+    than 1.5× as many maps as it passes further (tuning maps 100–119: 57 / 28 and 54 / 31 of
+    85, docs/algorithms.md)."""
+    signs = []
+    for density in DENSITIES:
+        for s in range(10):
+            problem = random_grid(100, density, s)
+            on, without = (
+                walk_clearance(problem, hybrid_run(density, s, changes))
+                for changes in ((), tuple(off.items()))
+            )
+            signs.append(int(np.sign(round(on - without, 9))))
+    assert signs.count(1) >= 0.55 * len(signs), signs
+    assert signs.count(1) > 1.5 * signs.count(-1), signs
+
+
+def test_hybrid_route_pheromone_shortens_the_first_iteration() -> None:
+    """Default run, 20 maps (seeds 0–4), one iteration each: the default 'route' initial
+    pheromone (pheromone on the moves of the shortest routes) gives a shorter first iteration
+    than seed 004's printed pattern on at least 60 % of the maps and on more than 3× as many
+    maps as it is longer (tuning maps 100–119: 80 / 3 of 85, docs/algorithms.md)."""
     signs = []
     for density in DENSITIES:
         for s in range(5):
             problem = random_grid(100, density, s)
             first = [
-                runner.run("aco_hybrid", problem, {"b": b}, seed=s, budget=Budget(max_iterations=1))
-                for b in (5.0, 1.0)
+                runner.run(
+                    "aco_hybrid",
+                    problem,
+                    {"initial_pheromone": shape},
+                    seed=s,
+                    budget=Budget(max_iterations=1),
+                )  # fmt: skip
+                for shape in ("route", "seed")
             ]
             assert all(r.length is not None for r in first)
             signs.append(int(np.sign(round(first[1].length - first[0].length, 9))))
-    assert signs.count(1) >= 0.5 * len(signs), signs
-    assert signs.count(1) > 1.5 * signs.count(-1), signs
+    assert signs.count(1) >= 0.6 * len(signs), signs
+    assert signs.count(1) > 3 * signs.count(-1), signs
 
 
 @pytest.mark.slow
@@ -200,8 +233,9 @@ def test_hybrid_field_weight_shortens_the_first_iteration() -> None:
         ({"angle_power": 0.0}, walk_length, 0.65, 2.0),  # angle factor off: longer raw walks
         ({"angle_power": 0.0}, walk_turns, 0.65, 2.0),  # … with more turns (the seed's aim)
         ({"angle_power": 0.0}, final_turns, 0.35, 1.3),  # … the returned path: weakly (35/22)
-        ({"b": 1.0}, first_iteration, 0.55, 2.0),  # the field at the spec's b = 1: slower
-        ({"b": 1.0}, first_ten, 0.55, 2.0),  # start (tuning maps: 61 / 23, 59 / 26)
+        ({"initial_pheromone": "seed"}, first_iteration, 0.75, 3.0),  # as printed: no route
+        ({"initial_pheromone": "seed"}, first_ten, 0.75, 3.0),  # (tuning maps: 80/3, 80/5)
+        ({"initial_pheromone": "uniform"}, first_ten, 0.75, 3.0),
         ({"c1": 0.0, "c2": 0.0}, final_length, 0.75, 2.0),  # PSO term off: no learning
         ({"smooth": False}, final_length, 1.0, 2.0),
     ],
@@ -222,19 +256,18 @@ def test_hybrid_mechanism_changes_the_result_in_the_claimed_direction(
 @pytest.mark.parametrize(
     "changes",
     [
+        {"initial_pheromone": "seed"},  # the route pattern speeds up the start, not the end
         {"initial_pheromone": "uniform"},
         {"initial_pheromone": "corridor"},
-        {"initial_pheromone": "descent"},
-        {"initial_pheromone": "corridor", "tau_floor": 0.01},
         {"b": 1.0},  # the field re-scaled to b = 5 costs no final length
     ],
 )
 def test_hybrid_mechanisms_documented_as_inert_on_the_final_length(changes: dict) -> None:
-    """docs/algorithms.md: no initial pheromone (shape or concentration) changes the returned
-    length or the first 10 iterations, and b = 5 returns the same length as b = 1: the median
-    ratio over the 40 maps stays within 0.3 % (tuning maps 100–119: within 0.1 %)."""
-    # the field's claim about the first iterations (a faster start) is checked above
-    for measure in (final_length,) if "b" in changes else (final_length, first_ten):
+    """docs/algorithms.md: the initial pheromone (the default route pattern against the
+    printed one, a uniform start or the S–G corridor) and b = 5 against b = 1 change how fast
+    the colony starts (checked above), not the returned length: the median ratio over the 40
+    maps stays within 0.3 % (tuning maps 100–119: within 0.1 %)."""
+    for measure in (final_length,):
         ratios = [
             measure(hybrid_run(d, s, tuple(sorted(changes.items()))))
             / measure(hybrid_run(d, s, ()))
@@ -298,6 +331,9 @@ PAPER = {
         "restart_after": 0,
         "angle_power": 1.0,
         "b": 1.0,
+        "initial_pheromone": "seed",
+        "field_norm": "printed",
+        "k_r": 1.0,
     },
 }
 
