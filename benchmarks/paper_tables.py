@@ -43,6 +43,7 @@ OWN_BLOCKS = [
 ]
 PLANNERS = [
     ("aco", {}),
+    ("aco_hybrid (route)", {}),
     ("aco_hybrid (seed)", {"initial_pheromone": "seed"}),
     ("aco_hybrid (corridor)", {"initial_pheromone": "corridor"}),
     ("aco_hybrid (uniform)", {"initial_pheromone": "uniform"}),
