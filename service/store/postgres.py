@@ -325,6 +325,7 @@ class PostgresJobStore(JobStore, MapStore):
     async def _drain(self, pool: AsyncConnectionPool) -> None:
         try:
             while self._writes:
+                await asyncio.sleep(0)  # one more turn of the loop: what else is ready queues
                 await self._round(pool)
         finally:
             self._writer = None
