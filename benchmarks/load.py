@@ -43,9 +43,10 @@ go one at a time through every deployment (``tiny/*``, one client). Targets: Das
 per-task overhead <= 3 ms; PostgreSQL job throughput >= SQLite's (same backend); 2 replicas vs
 1 reported.
 
-Before/after: ``--tree PATH`` (repeatable) also runs ``local+sqlite`` from another checkout (e.g.
-``git worktree add --detach /tmp/base main``), its slices interleaved with the others', so that
-a change is measured side by side with what it replaces. ``--profile DIR`` records the API
+Before/after: ``--tree PATH`` (repeatable) also runs ``local`` with each ``--store`` from another
+checkout (e.g. ``git worktree add --detach /tmp/base main``), its slices interleaved with the
+others', so that a change is measured side by side with what it replaces (the job throughput
+of this checkout over the other's is printed per store). ``--profile DIR`` records the API
 processes with py-spy (see ``benchmarks/profile_api.py``); py-spy costs CPU, so the throughput
 of a profiled run is not a figure to quote.
 
@@ -878,7 +879,8 @@ def main() -> None:
     )  # fmt: skip
     parser.add_argument(
         "--tree", type=Path, action="append", default=[], metavar="PATH",
-        help="also run local+sqlite from this checkout (e.g. main's worktree), side by side",
+        help="also run local with each --store from this checkout (e.g. main's worktree), "
+        "side by side",
     )  # fmt: skip
     parser.add_argument(
         "--profile", type=Path, default=None, metavar="DIR",
@@ -899,7 +901,8 @@ def main() -> None:
         if (b, s, int(r)) != ("local", "sqlite", 1) and (s == "postgres" or r == "1")
     ]
     deployments = [Deployment(b, s, r) for b, s, r in combos]
-    deployments += [Deployment("local", "sqlite", 1, root=t.resolve()) for t in args.tree]
+    trees = [t.resolve() for t in args.tree]  # local with each store, from those checkouts
+    deployments += [Deployment("local", s, 1, root=t) for t in trees for s in args.store]
     scaled = len(deployments) > 1
     overhead = asyncio.run(dask_overhead(args.overhead_tasks, args.workers)) if (
         "dask" in args.backend
@@ -1025,7 +1028,13 @@ def main() -> None:
     print(
         f"target (0 errors, 0 lost, A* HTTP >= 50 % of bare): {'met' if ok else 'NOT met'}{totals}"
     )
-    labels = {(d.backend, d.store, d.replicas): d.label for d in deployments}
+    labels = {(d.backend, d.store, d.replicas): d.label for d in deployments if d.root == ROOT}
+    for tree in trees:  # before/after: this checkout's jobs against the other's, per store
+        for store in args.store:
+            this, other = labels[("local", store, 1)], f"local+{store}@{tree.name}"
+            r = {c: tput(this, f"{c}/jobs") / max(tput(other, f"{c}/jobs"), 1e-9)
+                 for c in ("astar", "aco")}  # fmt: skip
+            print(f"{this} / {other} job throughput: A* {r['astar']:.2f}, ACO {r['aco']:.2f}")
     for backend in args.backend:
         sq, pg = labels.get((backend, "sqlite", 1)), labels.get((backend, "postgres", 1))
         if sq and pg:
