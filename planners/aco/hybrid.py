@@ -21,22 +21,23 @@ the printed Δτ of every ant is ``deposit="paper"`` with ``[τ_min, τ_max]``. 
 ``candidates`` (10) shortest distinct walks (fewest turns first among equals) are smoothed, the
 iteration-best deposit goes to the one that smooths shortest and the shortest smoothed path is
 the answer, so the colony learns, and the history measures, what is returned; ``tau_ratio``
-0.01 (``aco``: 0.001). Two mechanisms are re-scaled so that they do what the seed says they
-are for: the initial pheromone is ``"route"`` – the seed's intent, more pheromone where the
-start–goal route runs, with the route the grid's shortest one (its distances from one
-Dijkstra pass, ``DistanceField``) instead of a map-scale sine that knows no obstacles (the
-printed pattern, ``"seed"``, is the paper option and changes nothing) – which makes the early
-iterations shorter; the potential field's attraction is a unit vector and its repulsion
-``k_r`` 10 (``field_norm="unit"``; the printed ``k_a·(goal − x)`` dwarfs the repulsion), so
-that the field, whose goal direction the route pattern already gives, keeps the ants' walks
-further from the obstacles. Measured (``benchmarks/hybrid_ablation.py``): pheromone,
-``candidates``, ``tau_ratio``, the PSO term (the positive part of Δτ) and the smoothing change
-the returned length; the initial pheromone and the field's gain ``b`` (5; §4's 1 is the
-paper option) change the convergence and the walk; the angle factor shortens and straightens
-the raw walk. ``refine`` (string pulling, ``planners.stages``) is off by default, as the
-request-level stage is.
-Defaults the seed does not give: τ_min 0.02, τ_max 20, corridor σ 3 cells, route σ 1 cell,
-angle_power 1 (chosen on the 20×20 maps of ``shared/benchmarks/seeds``).
+0.01 (``aco``: 0.001). Two mechanisms are re-scaled so that they do what the seed says they are
+for: the initial pheromone is ``"route"`` – the seed's intent, more pheromone where the
+start–goal route runs, with the route the grid's shortest one (its distances from a
+``DistanceField`` pass, two with per-cell pheromone) instead of a map-scale sine that knows no
+obstacles (the printed pattern, ``"seed"``, is the paper option and changes nothing) – which
+makes the early iterations shorter; the potential field's attraction is a unit vector and its
+repulsion ``k_r`` 10 (``field_norm="unit"``; the printed ``k_a·(goal − x)`` dwarfs the
+repulsion), so that the field, whose goal direction the route pattern already gives, keeps the
+ants' walks further from the obstacles. Measured (``benchmarks/hybrid_ablation.py``):
+pheromone, ``candidates``, ``tau_ratio``, the PSO term (the positive part of Δτ) and the
+smoothing change the returned length; the initial pheromone changes the convergence, the field
+(gain ``b`` 5; §4's 1 is the paper option) the walk's clearance, and the angle factor shortens
+and straightens the raw walk. ``refine`` (string pulling, ``planners.stages``) is off by
+default, as the request-level stage is.
+Defaults the seed does not give: τ_min 0.02, τ_max 20, corridor σ 3 cells, angle_power 1
+(chosen on the 20×20 maps of ``shared/benchmarks/seeds``); route σ 1 cell (0.5 starts faster,
+but the colony then improves on its own start less often: docs/algorithms.md).
 Geometry of the field and the initial pheromone is in cell units (resolution-free); path
 lengths in the heuristic and the update are in metres.
 """

@@ -10,9 +10,11 @@ Same contract as ``LocalBackend`` (the job manager and ``POST /v1/plan`` cannot 
   least busy one the scheduler lists), on the client's connection pool, answered on the same
   connection – the way ``distributed``'s actors call their worker. A task through the
   scheduler costs four more hand-overs between processes and threads (client → scheduler →
-  worker → scheduler → client): ~4 ms per plan on 2 cores against ~1 ms this way
-  (``benchmarks/load.py``'s ``dask_overhead``). The scheduler keeps the cluster: membership,
-  restarts, plugins, the progress events and the cancel flags.
+  worker → scheduler → client): a tiny plan one at a time took 5–7 ms that way against ~2 ms
+  this way, ~1 ms more than the local pool (``benchmarks/load.py``'s ``dask_overhead``).
+- Each API replica balances its own calls: replicas sharing one cluster can send two plans to
+  one worker at once, and the second waits in that worker's thread. The scheduler keeps the
+  cluster: membership, restarts, plugins, the progress events and the cancel flags.
 - Warm-up: the ``WarmUp`` worker plugin installs the handler and compiles every numba kernel
   on every worker, including workers that join or restart later.
 - Progress: workers ``log_event`` numbered batches on one topic; the client's topic handler
@@ -29,7 +31,11 @@ Same contract as ``LocalBackend`` (the job manager and ``POST /v1/plan`` cannot 
   once with ``WorkerLost(suspect=True)``; calls on other workers are untouched. The job manager
   retries it (a fresh key) and fails it with ``WORKER_LOST`` after the second death, as with the
   local pool. A worker that cannot be reached before the call was sent is skipped (the plan
-  never started) and the call goes to another worker.
+  never started) and the call goes to another worker; one the scheduler drops while a call
+  runs there (frozen, cut off) fails that call with ``WorkerLost``. A pooled connection to a
+  worker that died while idle fails like a death during the call (the job is retried once).
+- A call whose caller gave up (the job manager's hard cap, a client that went away) stays in
+  flight until the worker answers: its worker counts as busy and ``reap`` can restart it.
 """
 
 from __future__ import annotations
@@ -73,6 +79,7 @@ DASK_CONFIG = {
 CONNECT_TIMEOUT_S = 3.0  # a worker that does not accept a connection this long is skipped
 PROGRESS_WAIT_S = 1.0  # the longest a finished call waits for its last progress batches
 NO_WORKER_POLL_S = 0.05  # how often a call with no worker to go to looks again
+NO_HANDLER_TRIES = 20  # answers without a handler (50 ms apart) before a worker is skipped
 GONE_S = 30.0  # the longest a dead worker's address is skipped while the scheduler lists it
 
 
@@ -93,6 +100,7 @@ class DaskBackend:
         self._workers: dict[str, int] = {}  # worker address → pid (refreshed every second)
         self._gone: dict[str, float] = {}  # address of a dead worker → until when it is skipped
         self._reaped: set[str] = set()  # keys of calls whose worker ``reap`` restarted
+        self._comms: dict[str, tuple[str, Any]] = {}  # key → (address, comm) of a call in flight
         self._calls = 0  # round robin among idle workers
         self._freed = asyncio.Event()  # set whenever a call ends
         self._watch: asyncio.Task[None] | None = None
@@ -161,7 +169,7 @@ class DaskBackend:
         client = self._client
         if client is None or self._closed or client.status != "running":
             return False
-        return bool(self._workers)
+        return any(a not in self._gone for a in self._workers)
 
     # -- planning -------------------------------------------------------------------------
     async def run(
@@ -182,30 +190,46 @@ class DaskBackend:
             self._listeners[task.task_id] = on_progress
         submitted = replace(task, progress=on_progress is not None)
         self._arrived[key] = 0
+        # The call runs on while its caller may give up: its worker stays busy, and ``reap``
+        # can find it, until the worker answers (or dies, or is restarted).
+        call = asyncio.ensure_future(self._answer(key, submitted))
+        call.add_done_callback(lambda _: self._forget(task.task_id, key))
         try:
-            answer = await self._call(key, submitted)
-            if answer.get("batches", 0) > self._arrived.get(key, 0):
-                await self._progress_arrived(key, int(answer["batches"]))
-            if answer["status"] != "OK":
-                raise answer["exception"]  # the planner's own error, unchanged
-            return cast(PlanResult, answer["result"])
+            return await asyncio.shield(call)
         except asyncio.CancelledError:  # the caller gave up: stop the planner
-            asyncio.ensure_future(self._abandon(key))
+            if not call.done():
+                if self._keys.get(task.task_id) == key:
+                    self._listeners.pop(task.task_id, None)
+                call.add_done_callback(_retrieved)
+                asyncio.ensure_future(self._abandon(key))
             raise
-        finally:
-            self._where.pop(key, None)
-            self._reaped.discard(key)
-            self._arrived.pop(key, None)
-            self._waiting.pop(key, None)
-            if self._keys.get(task.task_id) == key:
-                del self._keys[task.task_id]
-                self._listeners.pop(task.task_id, None)
-                self._pids.pop(task.task_id, None)
+
+    async def _answer(self, key: str, task: Task) -> PlanResult:
+        answer = await self._call(key, task)
+        if answer.get("batches", 0) > self._arrived.get(key, 0):
+            await self._progress_arrived(key, int(answer["batches"]))
+        if answer["status"] != "OK":
+            raise answer["exception"]  # the planner's own error, unchanged
+        return cast(PlanResult, answer["result"])
+
+    def _forget(self, task_id: str, key: str) -> None:
+        """A call is over (answered, failed or lost): drop what was kept for it."""
+        self._where.pop(key, None)
+        self._reaped.discard(key)
+        self._arrived.pop(key, None)
+        self._waiting.pop(key, None)
+        self._comms.pop(key, None)
+        if self._keys.get(task_id) == key:
+            del self._keys[task_id]
+            self._listeners.pop(task_id, None)
+            self._pids.pop(task_id, None)
 
     async def _call(self, key: str, task: Task) -> dict[str, Any]:
         """One plan on one worker: the handler's answer. A worker that cannot be reached is
-        left out and the next one tried; one that dies during the call raises ``WorkerLost``."""
+        left out and the next one tried; one that dies during the call (or that the scheduler
+        drops meanwhile) raises ``WorkerLost``."""
         pool = self.client.rpc
+        unready = 0
         while True:
             address = await self._pick()
             self._where[key] = address
@@ -217,12 +241,14 @@ class DaskBackend:
                     log.warning("Dask worker %s cannot be reached; trying another", address)
                     self._lost(address)
                     continue
+                self._comms[key] = (address, comm)
                 try:
                     answer = await send_recv(comm, op=RUN_HANDLER, task=to_serialize(task), key=key)
                 except OSError as exc:
                     self._lost(address)
                     raise WorkerLost("the Dask worker running this task died") from exc
                 finally:
+                    self._comms.pop(key, None)
                     pool.reuse(address, comm)
             finally:
                 self._busy[address] -= 1
@@ -231,7 +257,13 @@ class DaskBackend:
                 raise WorkerLost("the Dask worker running this task was restarted")
             if isinstance(answer, dict) and "status" in answer:
                 return answer
-            # no handler yet (a worker still setting up its plugins): the plan did not start
+            # no handler (a worker still setting up its plugins): the plan did not start there
+            unready += 1
+            if unready >= NO_HANDLER_TRIES:
+                log.warning("Dask worker %s has no planning handler (is this package installed "
+                            "there, at the API's version?); skipping it", address)  # fmt: skip
+                self._lost(address)
+                unready = 0
             await asyncio.sleep(NO_WORKER_POLL_S)
 
     async def _pick(self) -> str:
@@ -332,6 +364,10 @@ class DaskBackend:
             known.update({a: int(pid) for a, pid in pids.items()})
         self._workers = known
         self._busy = {a: n for a, n in self._busy.items() if n or a in known}
+        for address, comm in list(self._comms.values()):
+            if address not in addresses:  # the scheduler dropped it (dead, frozen, cut off)
+                self._lost(address)
+                comm.abort()  # its call fails with WorkerLost instead of waiting for ever
 
     async def _watch_workers(self) -> None:
         while not self._closed:
@@ -360,3 +396,9 @@ class DaskBackend:
         wanted, done = self._waiting.get(key, (0, None))
         if done is not None and arrived >= wanted and not done.done():
             done.set_result(None)
+
+
+def _retrieved(call: asyncio.Future[Any]) -> None:
+    """Done callback of a call whose caller gave up: nobody awaits its outcome."""
+    if not call.cancelled():
+        call.exception()

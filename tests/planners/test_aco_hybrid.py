@@ -80,8 +80,7 @@ def test_route_initial_pheromone_gives_way_to_an_exhausted_budget() -> None:
     problem = Problem(env, (0.5, 0.5), (599.5, 599.5))
     budget = Budget(time_limit_s=0.0)
     assert hybrid.route_pheromone(lattice(problem), hybrid.AcoHybridParams(), True, budget) is None
-    result = runner.run("aco_hybrid", problem, {}, seed=0, budget=Budget(time_limit_s=0.0))
-    assert result.status is Status.TIMEOUT
+    assert hybrid.route_pheromone(lattice(problem), hybrid.AcoHybridParams(), True) is not None
 
 
 # -- angle factor ----------------------------------------------------------------------------

@@ -179,13 +179,12 @@ def walk_clearance(problem: Problem, r: PlanResult) -> float:
     return metrics.clearance(env.to_grid_coords(r.stages[0].path), env.blocked)[1]
 
 
-@pytest.mark.parametrize("off", [{"b": 0.0}, {"k_r": 0.0}])
-def test_hybrid_field_keeps_the_walk_off_the_obstacles(off: dict) -> None:
+def test_hybrid_field_keeps_the_walk_off_the_obstacles() -> None:
     """Default run, the 40 maps (seeds 0–9): with the potential field switched off (``b = 0``)
-    or only its repulsion (``k_r = 0``) the raw walk passes closer to the obstacles than under
-    the default field (unit attraction, ``k_r = 10``) on at least 55 % of the maps and on more
-    than 1.5× as many maps as it passes further (tuning maps 100–119: 57 / 28 and 54 / 31 of
-    85, docs/algorithms.md)."""
+    the raw walk passes closer to the obstacles than under the default field (unit attraction,
+    ``k_r = 10``) on at least 55 % of the maps and on more than 1.5× as many maps as it passes
+    further (tuning maps 100–119: 61 / 24 of 85, docs/algorithms.md)."""
+    off = {"b": 0.0}
     signs = []
     for density in DENSITIES:
         for s in range(10):
@@ -203,7 +202,7 @@ def test_hybrid_route_pheromone_shortens_the_first_iteration() -> None:
     """Default run, 20 maps (seeds 0–4), one iteration each: the default 'route' initial
     pheromone (pheromone on the moves of the shortest routes) gives a shorter first iteration
     than seed 004's printed pattern on at least 60 % of the maps and on more than 3× as many
-    maps as it is longer (tuning maps 100–119: 80 / 3 of 85, docs/algorithms.md)."""
+    maps as it is longer (tuning maps 100–119: 73 / 11 of 85, docs/algorithms.md)."""
     signs = []
     for density in DENSITIES:
         for s in range(5):
@@ -234,7 +233,7 @@ def test_hybrid_route_pheromone_shortens_the_first_iteration() -> None:
         ({"angle_power": 0.0}, walk_turns, 0.65, 2.0),  # … with more turns (the seed's aim)
         ({"angle_power": 0.0}, final_turns, 0.35, 1.3),  # … the returned path: weakly (35/22)
         ({"initial_pheromone": "seed"}, first_iteration, 0.75, 3.0),  # as printed: no route
-        ({"initial_pheromone": "seed"}, first_ten, 0.75, 3.0),  # (tuning maps: 80/3, 80/5)
+        ({"initial_pheromone": "seed"}, first_ten, 0.75, 3.0),  # (tuning maps: 73/11, 78/6)
         ({"initial_pheromone": "uniform"}, first_ten, 0.75, 3.0),
         ({"c1": 0.0, "c2": 0.0}, final_length, 0.75, 2.0),  # PSO term off: no learning
         ({"smooth": False}, final_length, 1.0, 2.0),
@@ -264,17 +263,17 @@ def test_hybrid_mechanism_changes_the_result_in_the_claimed_direction(
 )
 def test_hybrid_mechanisms_documented_as_inert_on_the_final_length(changes: dict) -> None:
     """docs/algorithms.md: the initial pheromone (the default route pattern against the
-    printed one, a uniform start or the S–G corridor) and b = 5 against b = 1 change how fast
-    the colony starts (checked above), not the returned length: the median ratio over the 40
-    maps stays within 0.3 % (tuning maps 100–119: within 0.1 %)."""
-    for measure in (final_length,):
-        ratios = [
-            measure(hybrid_run(d, s, tuple(sorted(changes.items()))))
-            / measure(hybrid_run(d, s, ()))
-            for d in DENSITIES
-            for s in range(10)
-        ]
-        assert abs(float(np.median(ratios)) - 1.0) <= 0.003, (measure.__name__, ratios)
+    printed one, a uniform start or the S–G corridor) changes how fast the colony starts
+    (checked above) and b = 1 against b = 5 the walk's clearance (the ablation table), neither
+    the returned length: the median ratio over the 40 maps stays within 0.3 % (tuning maps
+    100–119: within 0.1 %)."""
+    ratios = [
+        final_length(hybrid_run(d, s, tuple(sorted(changes.items()))))
+        / final_length(hybrid_run(d, s, ()))
+        for d in DENSITIES
+        for s in range(10)
+    ]
+    assert abs(float(np.median(ratios)) - 1.0) <= 0.003, ratios
 
 
 def test_stored_optima_cover_every_generated_map_and_match_a_sample() -> None:

@@ -92,6 +92,39 @@ def test_a_planner_that_ignores_its_stop_flag_is_reaped(
     assert not loop.run(backend.reap("no-such-task", grace_s=0.0))
 
 
+def test_the_hard_cap_as_the_job_manager_applies_it_restarts_the_worker(
+    loop: Loop, backend: DaskBackend, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The job manager gives up on ``run`` (``asyncio.wait_for`` cancels it) and then calls
+    ``reap_later``: the call must still be known then, so that the worker running the planner
+    that ignores its stop flag is restarted, and the worker must count as busy until then."""
+    monkeypatch.setattr(backend, "_abandon", lambda key: asyncio.sleep(0))  # the flag is
+    monkeypatch.setattr(backend, "cancel", lambda task_id: None)  # never seen
+    stuck = long_task()
+    started = threading.Event()
+
+    async def give_up_then_reap() -> tuple[set[int], set[int], bool]:
+        before = set(backend.pids)
+        running = asyncio.ensure_future(backend.run(stuck, on_progress=lambda _p: started.set()))
+        while not started.is_set():
+            await asyncio.sleep(0.01)
+        running.cancel()  # what asyncio.wait_for does to it at the cap
+        with pytest.raises(asyncio.CancelledError):
+            await running
+        busy = sum(backend._busy.values())
+        backend.reap_later(stuck.task_id, 0.2)
+        deadline = time.monotonic() + 60
+        while set(backend.pids) & before == before and time.monotonic() < deadline:
+            await asyncio.sleep(0.1)
+        return before, set(backend.pids), busy == 1
+
+    before, after, was_busy = loop.run(give_up_then_reap(), timeout=120)
+    assert was_busy  # the abandoned call still held its worker
+    assert len(before - after) == 1  # exactly one worker was restarted
+    problem = Problem(OPEN_GRID, (0.5, 0.5), (9.5, 9.5))
+    assert loop.run(backend.run(task("astar", problem)), 120).status is Status.SOLVED
+
+
 def test_every_progress_event_arrives_before_the_result(loop: Loop, backend: DaskBackend) -> None:
     """The answer comes straight from the worker, the progress batches through the scheduler:
     the call waits for every batch the answer counts, so the listener has seen each iteration
