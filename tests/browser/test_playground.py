@@ -21,6 +21,7 @@ from tests.service.conftest import LiveServer
 if CHROMIUM is None:
     pytest.skip(ENABLE, allow_module_level=True)
 pytest.importorskip("playwright", reason="pip install -e '.[dev]' (playwright)")
+from playwright.sync_api import TimeoutError as playwright_timeout  # noqa: E402
 
 EXAMPLES = json.loads(
     (Path(__file__).resolve().parents[2] / "service/static/examples.json").read_text()
@@ -217,8 +218,15 @@ def test_swagger_try_it_out_runs_an_example(page: Page, server: str) -> None:
     tab.goto(f"{server}/docs#/planning/plan")
     block = tab.locator("#operations-planning-plan")
     block.wait_for(timeout=TIMEOUT_MS)
-    if not block.locator(".try-out").count() or not block.locator(".execute").count():
+    # The deep link opens the operation once Swagger has rendered it; clicking its summary
+    # while that is under way closed it again (a CI run waited 240 s for the examples). Wait
+    # for the deep link first and click only if it did not open the operation.
+    opened = tab.locator("#operations-planning-plan.is-open")
+    try:
+        opened.wait_for(timeout=15_000)
+    except playwright_timeout:
         block.locator(".opblock-summary").click()
+        opened.wait_for(timeout=TIMEOUT_MS)
     body = block.locator(".opblock-section-request-body")
     # Swagger resolves the whole schema before it draws the examples; on a first run (cold
     # numba caches compiling in the pool beside it) that once took longer than 30 s.
