@@ -399,24 +399,26 @@ def hybrid_rules(
         unit=params.field_norm == "unit",
     )
     per_move = params.pheromone != "cell"
-    route = None
     if params.initial_pheromone == "route":
-        route = route_pheromone(lat, params, per_move, budget)
-        # out of budget: the colony stops before its first iteration, on a uniform pattern
-        cell_tau = np.full(graph.size, params.T + params.tau_floor) if route is None else route
-    elif params.initial_pheromone == "descent":
-        cell_tau = descent_pheromone(lat, force, params)
+        tau0 = route_pheromone(lat, params, per_move, budget)
+        if tau0 is None:  # out of budget: the colony stops before its first iteration
+            shape = graph.neighbours.shape if per_move else (graph.size,)
+            tau0 = np.full(shape, params.T + params.tau_floor)
     else:
-        tau0 = initial_pheromone(
-            env.shape,
-            params.initial_pheromone,
-            T=params.T,
-            tau_floor=params.tau_floor,
-            start=start,
-            goal=goal,
-            sigma=params.corridor_sigma,
-        )
-        cell_tau = tau0[lat.cells[:, 0], lat.cells[:, 1]]
+        if params.initial_pheromone == "descent":
+            cell_tau = descent_pheromone(lat, force, params)
+        else:
+            pattern = initial_pheromone(
+                env.shape,
+                params.initial_pheromone,
+                T=params.T,
+                tau_floor=params.tau_floor,
+                start=start,
+                goal=goal,
+                sigma=params.corridor_sigma,
+            )
+            cell_tau = pattern[lat.cells[:, 0], lat.cells[:, 1]]
+        tau0 = cell_tau[lat.targets()] if per_move else cell_tau
 
     def deposit(
         lengths: np.ndarray, turns: np.ndarray, k: int, rng: np.random.Generator
@@ -424,13 +426,7 @@ def hybrid_rules(
         return pheromone_deposit(lengths, turns, k, rng.random((2, len(lengths))), params)
 
     return ColonyRules(
-        initial_pheromone=(
-            route
-            if route is not None and per_move
-            else cell_tau
-            if not per_move
-            else cell_tau[lat.targets()]
-        ),  # fmt: skip
+        initial_pheromone=tau0,
         heuristic=heuristic,
         turn_weight=angle_factor(lat.offsets, params.eps_turn) ** params.angle_power,
         field=field_cosines(lat, force),

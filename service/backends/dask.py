@@ -100,7 +100,7 @@ class DaskBackend:
         self._workers: dict[str, int] = {}  # worker address → pid (refreshed every second)
         self._gone: dict[str, float] = {}  # address of a dead worker → until when it is skipped
         self._reaped: set[str] = set()  # keys of calls whose worker ``reap`` restarted
-        self._comms: dict[str, tuple[str, Any]] = {}  # key → (address, comm) of a call in flight
+        self._comms: dict[str, Any] = {}  # key → comm of a call in flight (at ``_where[key]``)
         self._calls = 0  # round robin among idle workers
         self._freed = asyncio.Event()  # set whenever a call ends
         self._watch: asyncio.Task[None] | None = None
@@ -241,7 +241,7 @@ class DaskBackend:
                     log.warning("Dask worker %s cannot be reached; trying another", address)
                     self._lost(address)
                     continue
-                self._comms[key] = (address, comm)
+                self._comms[key] = comm
                 try:
                     answer = await send_recv(comm, op=RUN_HANDLER, task=to_serialize(task), key=key)
                 except OSError as exc:
@@ -364,8 +364,9 @@ class DaskBackend:
             known.update({a: int(pid) for a, pid in pids.items()})
         self._workers = known
         self._busy = {a: n for a, n in self._busy.items() if n or a in known}
-        for address, comm in list(self._comms.values()):
-            if address not in addresses:  # the scheduler dropped it (dead, frozen, cut off)
+        for key, comm in list(self._comms.items()):
+            address = self._where.get(key)
+            if address is not None and address not in addresses:  # dropped: dead, frozen, cut off
                 self._lost(address)
                 comm.abort()  # its call fails with WorkerLost instead of waiting for ever
 
